@@ -1,0 +1,333 @@
+"""The PettingZoo ParallelEnv adapter over ``FlockingWorld``: dicts <-> arrays, spaces."""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from swarm_env import metrics as metrics_lib
+from swarm_env.params import FlockingParams
+from swarm_env.rewards import TERMS
+from swarm_env.world import FlockingWorld
+
+
+class FlockingEnv(ParallelEnv):
+    """Adaptive flocking of a robot swarm (Lee & Chong, IEICE Trans. Commun. 2008).
+
+    N point robots with a limited sensing radius SB, no IDs and no shared frame flock toward
+    a far goal seen as a direction G, past polygon obstacles (static or moving). Each robot is
+    one agent (``"robot_0"`` ... ``"robot_{N-1}"``; the names exist for the API only and are
+    never observed). All agents act at once (a ParallelEnv); the agent set stays fixed for the
+    whole episode.
+
+    ## Action Space
+    ``Box(-1, 1, (2,), float32)`` per robot: the displacement in the robot's own frame, as a
+    fraction of the motion bound ``max_step``. Finite values outside [-1, 1] are clipped per
+    component, then the vector's norm is capped at 1, so no robot moves more than
+    ``max_step`` in a step. NaN or inf, a wrong shape, a non-numeric dtype, or a missing or
+    unknown agent raise ``ValueError`` naming the agent, and the world is left unchanged.
+    With ``activation="asynchronous"`` an inactive robot's action is ignored for that step.
+
+    ## Observation Space
+    ``Box(float32, (2 + 3K + L,))`` per robot, in the robot's own frame (x axis along G with
+    ``frame="goal"``, a random per-robot angle with ``frame="random"``); lengths in world
+    units. Named slices: ``env.unwrapped.layout`` (``goal``, ``neighbors``,
+    ``neighbor_mask``, ``lidar``).
+
+    | index              | content                                                          | range        |
+    |--------------------|------------------------------------------------------------------|--------------|
+    | 0 – 1              | goal direction G, unit vector                                    | [-1, 1]      |
+    | 2 – 2K+1           | (x, y) of the K nearest robots within SB, nearest first; 0 if none | [-SB, SB]  |
+    | 2K+2 – 3K+1        | neighbour mask: 1 where the slot holds a robot                   | {0, 1}       |
+    | 3K+2 – 3K+L+1      | lidar: range to the nearest obstacle along ray k at angle 2πk/L  | [0, SB]      |
+    |                    | (counter-clockwise from the x axis); SB where none within SB     |              |
+
+    Defaults K = 16, L = 32 (obs size 82). ``state()`` is the global state for centralised
+    critics: robot positions in the world frame (2N), G (2) and the current obstacle
+    vertices, float32 (``state_space``).
+
+    ## Rewards
+    Per robot and step, the sum of weighted terms (weights ``reward_weights``), each reported
+    in ``infos[agent]`` under its name (see ``swarm_env.rewards``):
+    ``distance_matrix`` (Distance Matrix of paper eq. 1 over the robot and its two nearest
+    visible robots, each pair error capped at d_u², in [-3w, 0]), ``goal_progress``
+    (displacement along G / max_step), ``obstacle_contact``, ``safety`` (nearest robot closer
+    than ``safety_distance``) and ``isolation`` (no robot within SB).
+
+    ## Starting State
+    Distinct positions drawn uniformly in the scenario's start square (side √(N·area per
+    robot)), outside obstacles, at least ``min_start_spacing`` apart; or explicit positions
+    with ``reset(options={"positions": array (N, 2)})``.
+
+    ## Episode End
+    Truncation after ``max_cycles`` steps (every agent at once). There is no termination:
+    arrival at the goal line is measured (``metrics()["arrival_fraction"]``) but does not
+    end the episode, so the agent set stays fixed, as SB3 and SuperSuit need.
+
+    ## Arguments
+    Every field of ``swarm_env.params.FlockingParams`` as a keyword: ``n_robots`` (100),
+    ``d_u`` (1.0), ``sensing_radius`` (SB, 3.5·d_u), ``d_v`` (1.2·d_u), ``max_step``
+    (0.1·d_u), ``dt`` (0.1 s), ``max_cycles`` (1000), ``scenario`` ("fig7"; also "open",
+    "fig9", "corridor", or a ``Scenario``), ``activation`` ("synchronous" |
+    "asynchronous"), ``activation_prob`` (0.5), ``frame`` ("goal" | "random"),
+    ``n_neighbors`` (K = 16), ``n_lidar_rays`` (L = 32), ``safety_distance`` (0.5·d_u),
+    ``du_tolerance`` (δ = 0.1), ``reward_weights`` (dict or ``RewardWeights``),
+    ``render_mode`` (None | "human" | "rgb_array"). A bad value raises ``ValueError``, an
+    unknown keyword ``TypeError``.
+
+    ## Version History
+    * v0: initial release.
+    """
+
+    metadata = {
+        "name": "flocking_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, **kwargs: Any) -> None:
+        self.params = FlockingParams.from_kwargs(**kwargs)
+        self.render_mode = self.params.render_mode
+        self.layout = self.params.layout
+        self.world = FlockingWorld(self.params)
+        n = self.params.n_robots
+        self.possible_agents = [f"robot_{i}" for i in range(n)]
+        self.agents = list(self.possible_agents)
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+
+        sb = self.params.sensing_radius
+        low = np.zeros(self.layout.size, dtype=np.float32)
+        high = np.zeros(self.layout.size, dtype=np.float32)
+        low[self.layout.goal], high[self.layout.goal] = -1.0, 1.0
+        low[self.layout.neighbors], high[self.layout.neighbors] = -sb, sb
+        high[self.layout.neighbor_mask] = 1.0
+        high[self.layout.lidar] = sb
+        # One space object per agent, the same object on every call (PettingZoo asks this).
+        self._observation_space = spaces.Box(low, high, dtype=np.float32)
+        self._action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.observation_spaces = dict.fromkeys(self.possible_agents, self._observation_space)
+        self.action_spaces = dict.fromkeys(self.possible_agents, self._action_space)
+        self.state_space = spaces.Box(-np.inf, np.inf, (self.world.state_size,), np.float32)
+
+        self._np_random: np.random.Generator | None = None
+        self._np_random_seed: int | None = None
+        self._last_obs: np.ndarray | None = None
+        self._viewer: Any = None
+        self._needs_reset = True
+
+    # ---- PettingZoo API -------------------------------------------------------------------
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self.action_spaces[agent]
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The env's only random generator, made in ``reset(seed)``."""
+        if self._np_random is None:
+            self._np_random = np.random.default_rng()
+        return self._np_random
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        if seed is not None or self._np_random is None:
+            self._np_random = np.random.default_rng(seed)
+            self._np_random_seed = seed
+        options = dict(options or {})
+        positions = options.pop("positions", None)
+        if options:
+            # Not an error: generic tools (PettingZoo's own API test among them) pass options
+            # an env may not know. But never silently: say what was ignored.
+            warnings.warn(
+                f"reset: ignoring unknown option(s) {sorted(options)}; known: ['positions']",
+                stacklevel=2,
+            )
+        obs = self.world.reset(self._np_random, positions)
+        self.agents = list(self.possible_agents)
+        self._last_obs = obs
+        self._needs_reset = False
+        if self.render_mode == "human":
+            self.render()
+        return dict(zip(self.agents, obs)), {a: {} for a in self.agents}
+
+    def step(self, actions: dict[str, Any]) -> tuple[
+        dict[str, np.ndarray],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        if self._needs_reset:
+            raise RuntimeError("step() called before reset() or after the episode ended")
+        batch = self.actions_to_array(actions)
+        result = self.world.step(batch)
+        agents = self.agents
+        truncated = self.world.t >= self.params.max_cycles
+        obs = dict(zip(agents, result.observations))
+        rewards = dict(zip(agents, result.rewards.tolist()))
+        terminations = dict.fromkeys(agents, False)
+        truncations = dict.fromkeys(agents, truncated)
+        columns = [result.terms[name].tolist() for name in TERMS]
+        contacts = result.contacts.tolist()
+        infos = {
+            a: {**dict(zip(TERMS, values)), "contact": c}
+            for a, c, *values in zip(agents, contacts, *columns)
+        }
+        self._last_obs = result.observations
+        if truncated:
+            self.agents = []
+            self._needs_reset = True
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    def actions_to_array(self, actions: dict[str, Any]) -> np.ndarray:
+        """The action dict as an (N, 2) float64 array in agent order, or a ValueError."""
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
+        if len(actions) != len(self.agents) or actions.keys() != self._index.keys():
+            missing = [a for a in self.agents if a not in actions]
+            unknown = [a for a in actions if a not in self._index]
+            raise ValueError(
+                f"actions must hold exactly one action per agent; missing: {missing[:5]}"
+                f"{'...' if len(missing) > 5 else ''}, unknown: {unknown[:5]}"
+            )
+        values = list(map(actions.__getitem__, self.agents))
+        try:
+            batch = np.asarray(values)
+        except ValueError:
+            batch = np.empty(0)  # ragged: found below
+        if batch.shape != (len(self.agents), 2) or batch.dtype.kind not in "fiu":
+            for agent, value in zip(self.agents, values):
+                a = np.asarray(value)
+                if a.shape != (2,):
+                    raise ValueError(f"action of {agent} must have shape (2,), got {a.shape}")
+                if a.dtype.kind not in "fiu":
+                    raise ValueError(
+                        f"action of {agent} must be a real number array, got dtype {a.dtype}"
+                    )
+            raise ValueError("actions could not be stacked into an (N, 2) array")
+        batch = batch.astype(np.float64, copy=False)
+        finite = np.isfinite(batch).all(axis=1)
+        if not finite.all():
+            bad = self.agents[int(np.flatnonzero(~finite)[0])]
+            raise ValueError(f"action of {bad} is not finite: {actions[bad]!r}")
+        return batch
+
+    def state(self) -> np.ndarray:
+        return self.world.state()
+
+    # ---- analysis -------------------------------------------------------------------------
+    @property
+    def positions(self) -> np.ndarray:
+        """True robot positions (N, 2), world frame; a copy."""
+        return self.world.positions.copy()
+
+    @property
+    def obstacles(self) -> list[np.ndarray]:
+        """The current obstacle polygons, each (M, 2) world frame; copies."""
+        return self.world.field.polygons
+
+    @property
+    def goal_dir(self) -> np.ndarray:
+        return self.world.goal_dir.copy()
+
+    @property
+    def t(self) -> int:
+        """Steps taken in this episode."""
+        return self.world.t
+
+    def metrics(self) -> dict[str, Any]:
+        """The metrics of the current state (definitions in swarm_env.metrics, docs/metrics.md)."""
+        p = self.params
+        w = self.world
+        out = metrics_lib.summary(
+            w.positions,
+            d_u=p.d_u,
+            sensing_radius=p.sensing_radius,
+            tolerance=p.du_tolerance,
+            link_distance=p.link_distance,
+            polygons=w.field.polygons,
+            start_positions=w.start_positions,
+            goal_dir=w.goal_dir,
+            goal_offset=w.scenario.goal_offset,
+        )
+        out["obstacle_contacts"] = w.contact_count
+        out["order_parameter"] = metrics_lib.order_parameter(w.last_displacement)
+        out["t"] = w.t
+        return out
+
+    # ---- rendering ------------------------------------------------------------------------
+    def render_spec(self, colors: np.ndarray | None = None, caption: str | None = None) -> Any:
+        """What a frame of the current state shows (a ``swarm_env.render.RenderSpec``)."""
+        from swarm_env.render import RenderSpec, world_bounds
+
+        w = self.world
+        bounds = w.scenario.bounds or world_bounds(w.positions, w.field.polygons)
+        if caption is None:
+            caption = f"{w.scenario.name}   t = {w.t * self.params.dt:.1f} s"
+        return RenderSpec(
+            positions=w.positions.copy(),
+            polygons=w.field.polygons,
+            goal_dir=w.goal_dir.copy(),
+            bounds=bounds,
+            d_u=self.params.d_u,
+            link_tolerance=self.params.du_tolerance,
+            goal_offset=w.scenario.goal_offset,
+            colors=colors,
+            caption=caption,
+        )
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            import gymnasium
+
+            gymnasium.logger.warn(
+                "render() called without a render_mode; pass render_mode='rgb_array' or 'human'"
+            )
+            return None
+        from swarm_env.render import HumanViewer, render_frame
+
+        frame = render_frame(self.render_spec())
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._viewer is None:
+            self._viewer = HumanViewer(fps=self.metadata["render_fps"])
+        self._viewer.show(frame)
+        return None
+
+    def close(self) -> None:
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> FlockingEnv:
+        # Copy everything but a live window.
+        import copy
+
+        viewer, self._viewer = self._viewer, None
+        try:
+            cls = self.__class__
+            new = cls.__new__(cls)
+            memo[id(self)] = new
+            for k, v in self.__dict__.items():
+                setattr(new, k, copy.deepcopy(v, memo))
+        finally:
+            self._viewer = viewer
+        return new
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Pickle the whole state, episode included, but not a live window.
+        state = self.__dict__.copy()
+        state["_viewer"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)

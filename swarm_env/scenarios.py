@@ -1,0 +1,308 @@
+"""Scenarios: obstacles, start region, goal direction and goal line of a flocking task.
+
+A ``Scenario`` is a plain frozen object; the named ones are built by ``get_scenario`` in units
+of d_u (so they scale with ``FlockingParams.d_u``). Users may pass their own ``Scenario`` to
+``parallel_env(scenario=...)``.
+
+The goal (paper §5) is a far light source seen as a direction G; ``goal_offset`` places a goal
+line {p : p·G = goal_offset} used to measure arrival.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarm_env.obstacles import Obstacle, Patrol
+
+Box = tuple[float, float, float, float]
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A flocking task.
+
+    Attributes:
+        name: a short name, shown in renders and logs.
+        obstacles: polygon obstacles, static or moving (``Obstacle``).
+        start_center: centre of the start region (world frame).
+        start_area_per_robot: the start region is a square of side sqrt(N * this), so the
+            initial density does not depend on N.
+        goal_dir: the goal direction G (normalised on construction).
+        goal_offset: the goal line is {p : p·G = goal_offset}.
+        bounds: xmin, xmax, ymin, ymax of the area to draw (None: fit robots and obstacles).
+        min_start_spacing: start positions are at least this far apart (distinct robots).
+    """
+
+    name: str
+    obstacles: tuple[Obstacle, ...] = ()
+    start_center: tuple[float, float] = (0.0, 0.0)
+    start_area_per_robot: float = 1.0
+    goal_dir: tuple[float, float] = (0.0, 1.0)
+    goal_offset: float = 40.0
+    bounds: Box | None = None
+    min_start_spacing: float = 0.3
+    description: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"scenario name must be a non-empty string, got {self.name!r}")
+        obstacles = tuple(self.obstacles)
+        for k, ob in enumerate(obstacles):
+            if not isinstance(ob, Obstacle):
+                raise ValueError(
+                    f"scenario {self.name!r}: obstacles[{k}] must be a swarm_env.obstacles."
+                    f"Obstacle, got {type(ob).__name__}"
+                )
+        object.__setattr__(self, "obstacles", obstacles)
+        g = np.asarray(self.goal_dir, dtype=float)
+        if g.shape != (2,) or not np.all(np.isfinite(g)) or np.hypot(*g) == 0:
+            raise ValueError(f"scenario {self.name!r}: goal_dir must be a finite nonzero 2-vector")
+        g = g / np.hypot(*g)
+        object.__setattr__(self, "goal_dir", (float(g[0]), float(g[1])))
+        c = np.asarray(self.start_center, dtype=float)
+        if c.shape != (2,) or not np.all(np.isfinite(c)):
+            raise ValueError(f"scenario {self.name!r}: start_center must be a finite 2-vector")
+        object.__setattr__(self, "start_center", (float(c[0]), float(c[1])))
+        for name in ("start_area_per_robot", "min_start_spacing"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"scenario {self.name!r}: {name} must be > 0, got {v!r}")
+        if self.min_start_spacing**2 > 0.5 * self.start_area_per_robot:
+            raise ValueError(
+                f"scenario {self.name!r}: min_start_spacing {self.min_start_spacing} is too "
+                f"large for start_area_per_robot {self.start_area_per_robot}"
+            )
+        if not math.isfinite(self.goal_offset):
+            raise ValueError(f"scenario {self.name!r}: goal_offset must be finite")
+
+    @property
+    def goal(self) -> np.ndarray:
+        """G as a (2,) float64 array."""
+        return np.array(self.goal_dir)
+
+    def start_box(self, n_robots: int) -> Box:
+        """The square start region for ``n_robots``: xmin, xmax, ymin, ymax."""
+        half = 0.5 * math.sqrt(n_robots * self.start_area_per_robot)
+        cx, cy = self.start_center
+        return (cx - half, cx + half, cy - half, cy + half)
+
+    def transformed(self, angle: float = 0.0, offset: Sequence[float] = (0.0, 0.0)) -> Scenario:
+        """The same task rotated by ``angle`` (radians, about the origin) and then translated.
+
+        Used to check that the world and the controller have no preferred frame. The start
+        region stays a square aligned with the axes (its centre is moved), so only start
+        positions passed explicitly are transformed exactly.
+        """
+        c, s = math.cos(angle), math.sin(angle)
+        rot = np.array([[c, -s], [s, c]])
+        off = np.asarray(offset, dtype=float)
+
+        def tf(p: np.ndarray) -> np.ndarray:
+            return np.asarray(p, dtype=float) @ rot.T + off
+
+        obstacles = []
+        for ob in self.obstacles:
+            motion = None
+            if ob.motion is not None:
+                motion = Patrol(
+                    tuple(tf(np.array(ob.motion.start)) - off),  # type: ignore[arg-type]
+                    tuple(tf(np.array(ob.motion.end)) - off),  # type: ignore[arg-type]
+                    ob.motion.speed,
+                )
+            obstacles.append(Obstacle(tf(ob.vertices), motion))
+        g = tf(np.array(self.goal_dir)) - off
+        center = tf(np.array(self.start_center))
+        # p·G' = (R p + o)·(R G) = p·G + o·RG, so the goal line moves by o·G'.
+        return Scenario(
+            name=self.name,
+            obstacles=tuple(obstacles),
+            start_center=(float(center[0]), float(center[1])),
+            start_area_per_robot=self.start_area_per_robot,
+            goal_dir=(float(g[0]), float(g[1])),
+            goal_offset=self.goal_offset + float(off @ g),
+            bounds=None,
+            min_start_spacing=self.min_start_spacing,
+            description=self.description,
+        )
+
+    def _key(self) -> tuple:
+        return (
+            self.name,
+            self.obstacles,
+            self.start_center,
+            self.start_area_per_robot,
+            self.goal_dir,
+            self.goal_offset,
+            self.bounds,
+            self.min_start_spacing,
+        )
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Scenario):
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
+
+    def __reduce__(self):  # type: ignore[no-untyped-def]
+        # Rebuild through __init__ so validation runs again on unpickling.
+        return (
+            Scenario,
+            (
+                self.name,
+                self.obstacles,
+                self.start_center,
+                self.start_area_per_robot,
+                self.goal_dir,
+                self.goal_offset,
+                self.bounds,
+                self.min_start_spacing,
+                self.description,
+            ),
+        )
+
+
+def _rect(x0: float, x1: float, y0: float, y1: float, s: float = 1.0) -> Obstacle:
+    return Obstacle(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]) * s)
+
+
+def _poly(points: Sequence[tuple[float, float]], s: float = 1.0) -> Obstacle:
+    return Obstacle(np.array(points, dtype=float) * s)
+
+
+def open_field(d_u: float = 1.0) -> Scenario:
+    """No obstacles: the swarm forms its lattice and travels toward G."""
+    return Scenario(
+        name="open",
+        goal_offset=40.0 * d_u,
+        start_area_per_robot=d_u**2,
+        min_start_spacing=0.3 * d_u,
+        bounds=(-15 * d_u, 15 * d_u, -8 * d_u, 45 * d_u),
+        description="no obstacles; goal line 40 d_u ahead",
+    )
+
+
+def fig7(d_u: float = 1.0) -> Scenario:
+    """Static polygons between start and goal, after the paper's Fig. 7.
+
+    A wide central obstacle (8 d_u across) stands in the way of a ~10 d_u-wide swarm of 100
+    robots, flanked by two walls, so the swarm must split into two groups through 5 d_u-wide
+    passages; a second row of two obstacles splits the groups again and leaves a wide centre
+    gap where they can merge; the goal line lies behind them. The start square is centred 4 d_u behind the origin,
+    so the swarm has room to form its lattice before it sees the first obstacle.
+    """
+    s = d_u
+    obstacles = (
+        _poly([(-4, 10), (-2.5, 8.5), (2.5, 8.5), (4, 10), (4, 13), (-4, 13)], s),  # centre
+        _rect(-15, -9, 8, 15, s),  # left wall
+        _rect(9, 15, 8, 15, s),  # right wall
+        _poly([(-9, 19), (-7, 18), (-5, 19.5), (-6, 22), (-8.5, 22)], s),  # second row, left
+        _poly([(9, 19), (7, 18), (5, 19.5), (6, 22), (8.5, 22)], s),  # second row, right
+    )
+    return Scenario(
+        name="fig7",
+        obstacles=obstacles,
+        start_center=(0.0, -4.0 * s),
+        goal_offset=34.0 * s,
+        start_area_per_robot=d_u**2,
+        min_start_spacing=0.3 * d_u,
+        bounds=(-18 * s, 18 * s, -12 * s, 38 * s),
+        description="static obstacles that split a 100-robot swarm and let it merge again",
+    )
+
+
+def fig9(d_u: float = 1.0) -> Scenario:
+    """One obstacle that keeps moving across the swarm's way, after the paper's Fig. 9."""
+    s = d_u
+    mover = Obstacle(
+        np.array([[-2.0, 10.0], [2.0, 10.0], [2.0, 13.0], [-2.0, 13.0]]) * s,
+        motion=Patrol(start=(-9.0 * s, 0.0), end=(9.0 * s, 0.0), speed=0.03 * s),
+    )
+    return Scenario(
+        name="fig9",
+        obstacles=(mover,),
+        start_center=(0.0, -4.0 * s),
+        goal_offset=28.0 * s,
+        start_area_per_robot=d_u**2,
+        min_start_spacing=0.3 * d_u,
+        bounds=(-15 * s, 15 * s, -12 * s, 32 * s),
+        description="a 4x3 d_u block patrolling across the way at 0.03 d_u per step",
+    )
+
+
+def corridor(d_u: float = 1.0) -> Scenario:
+    """A narrow passage: two walls leave a gap of 3 d_u that the swarm must thread."""
+    s = d_u
+    return Scenario(
+        name="corridor",
+        obstacles=(_rect(-20, -1.5, 10, 13, s), _rect(1.5, 20, 10, 13, s)),
+        start_center=(0.0, -4.0 * s),
+        goal_offset=24.0 * s,
+        start_area_per_robot=d_u**2,
+        min_start_spacing=0.3 * d_u,
+        bounds=(-15 * s, 15 * s, -12 * s, 28 * s),
+        description="walls with a 3 d_u gap, 3 d_u deep",
+    )
+
+
+SCENARIOS: dict[str, Callable[[float], Scenario]] = {
+    "open": open_field,
+    "fig7": fig7,
+    "fig9": fig9,
+    "corridor": corridor,
+}
+
+
+def get_scenario(scenario: str | Scenario, d_u: float = 1.0) -> Scenario:
+    """A ``Scenario`` by name (in units of ``d_u``), or the given one unchanged."""
+    if isinstance(scenario, Scenario):
+        return scenario
+    if isinstance(scenario, str) and scenario in SCENARIOS:
+        return SCENARIOS[scenario](d_u)
+    raise ValueError(
+        f"scenario must be a Scenario or one of {sorted(SCENARIOS)}, got {scenario!r}"
+    )
+
+
+def sample_start_positions(
+    scenario: Scenario, n_robots: int, rng: np.random.Generator, max_rounds: int = 200
+) -> np.ndarray:
+    """Distinct start positions, uniform in the start square, outside every obstacle.
+
+    Rejection in batches (no loop over robots): each round draws candidates for the missing
+    robots and keeps those at least ``min_start_spacing`` from every robot kept so far.
+    """
+    from scipy.spatial import cKDTree
+
+    from swarm_env.obstacles import ObstacleField
+
+    x0, x1, y0, y1 = scenario.start_box(n_robots)
+    spacing = scenario.min_start_spacing
+    field_ = ObstacleField(scenario.obstacles)
+    kept = np.empty((0, 2))
+    for _ in range(max_rounds):
+        need = n_robots - len(kept)
+        if need == 0:
+            return kept
+        cand = np.column_stack([rng.uniform(x0, x1, need), rng.uniform(y0, y1, need)])
+        cand = cand[~field_.contains(cand)]
+        if len(kept):
+            d, _ = cKDTree(kept).query(cand, k=1)
+            cand = cand[d >= spacing]
+        if len(cand) > 1:
+            # Among the new candidates keep a greedy subset that is spaced out too: drop the
+            # later one of each close pair.
+            pairs = cKDTree(cand).query_pairs(spacing, output_type="ndarray")
+            drop = np.zeros(len(cand), dtype=bool)
+            drop[pairs.max(axis=1)] = True
+            cand = cand[~drop]
+        kept = np.concatenate([kept, cand[:need]])
+    raise ValueError(
+        f"could not place {n_robots} distinct robots in the start region of scenario "
+        f"{scenario.name!r} (obstacles overlap it, or it is too small)"
+    )
