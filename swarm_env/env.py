@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import warnings
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
@@ -38,13 +38,14 @@ class FlockingEnv(ParallelEnv):
     units. Named slices: ``env.unwrapped.layout`` (``goal``, ``neighbors``,
     ``neighbor_mask``, ``lidar``).
 
-    | index              | content                                                          | range        |
-    |--------------------|------------------------------------------------------------------|--------------|
-    | 0 – 1              | goal direction G, unit vector                                    | [-1, 1]      |
-    | 2 – 2K+1           | (x, y) of the K nearest robots within SB, nearest first; 0 if none | [-SB, SB]  |
-    | 2K+2 – 3K+1        | neighbour mask: 1 where the slot holds a robot                   | {0, 1}       |
-    | 3K+2 – 3K+L+1      | lidar: range to the nearest obstacle along ray k at angle 2πk/L  | [0, SB]      |
-    |                    | (counter-clockwise from the x axis); SB where none within SB     |              |
+    | index       | content                                                       | range     |
+    |-------------|---------------------------------------------------------------|-----------|
+    | 0 – 1       | goal direction G, unit vector                                 | [-1, 1]   |
+    | 2 – 2K+1    | (x, y) of the K nearest robots within SB, nearest first; 0 if | [-SB, SB] |
+    |             | the slot is empty                                             |           |
+    | 2K+2 – 3K+1 | neighbour mask: 1 where the slot holds a robot                | {0, 1}    |
+    | 3K+2 – 3K+L+1 | lidar: range to the nearest obstacle along ray k at angle   | [0, SB]   |
+    |             | 2πk/L (counter-clockwise from the x axis); SB where none      |           |
 
     Defaults K = 16, L = 32 (obs size 82). ``state()`` is the global state for centralised
     critics: robot positions in the world frame (2N), G (2) and the current obstacle
@@ -83,7 +84,7 @@ class FlockingEnv(ParallelEnv):
     * v0: initial release.
     """
 
-    metadata = {
+    metadata: ClassVar[dict[str, Any]] = {
         "name": "flocking_v0",
         "render_modes": ["human", "rgb_array"],
         "render_fps": 10,
@@ -155,9 +156,11 @@ class FlockingEnv(ParallelEnv):
         self._needs_reset = False
         if self.render_mode == "human":
             self.render()
-        return dict(zip(self.agents, obs)), {a: {} for a in self.agents}
+        return dict(zip(self.agents, obs, strict=False)), {a: {} for a in self.agents}
 
-    def step(self, actions: dict[str, Any]) -> tuple[
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[
         dict[str, np.ndarray],
         dict[str, float],
         dict[str, bool],
@@ -170,15 +173,15 @@ class FlockingEnv(ParallelEnv):
         result = self.world.step(batch)
         agents = self.agents
         truncated = self.world.t >= self.params.max_cycles
-        obs = dict(zip(agents, result.observations))
-        rewards = dict(zip(agents, result.rewards.tolist()))
+        obs = dict(zip(agents, result.observations, strict=False))
+        rewards = dict(zip(agents, result.rewards.tolist(), strict=False))
         terminations = dict.fromkeys(agents, False)
         truncations = dict.fromkeys(agents, truncated)
         columns = [result.terms[name].tolist() for name in TERMS]
         contacts = result.contacts.tolist()
         infos = {
-            a: {**dict(zip(TERMS, values)), "contact": c}
-            for a, c, *values in zip(agents, contacts, *columns)
+            a: {**dict(zip(TERMS, values, strict=False)), "contact": c}
+            for a, c, *values in zip(agents, contacts, *columns, strict=False)
         }
         self._last_obs = result.observations
         if truncated:
@@ -191,7 +194,9 @@ class FlockingEnv(ParallelEnv):
     def actions_to_array(self, actions: dict[str, Any]) -> np.ndarray:
         """The action dict as an (N, 2) float64 array in agent order, or a ValueError."""
         if not isinstance(actions, dict):
-            raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
+            raise ValueError(
+                f"actions must be a dict agent -> action, got {type(actions).__name__}"
+            )
         if len(actions) != len(self.agents) or actions.keys() != self._index.keys():
             missing = [a for a in self.agents if a not in actions]
             unknown = [a for a in actions if a not in self._index]
@@ -205,7 +210,7 @@ class FlockingEnv(ParallelEnv):
         except ValueError:
             batch = np.empty(0)  # ragged: found below
         if batch.shape != (len(self.agents), 2) or batch.dtype.kind not in "fiu":
-            for agent, value in zip(self.agents, values):
+            for agent, value in zip(self.agents, values, strict=False):
                 a = np.asarray(value)
                 if a.shape != (2,):
                     raise ValueError(f"action of {agent} must have shape (2,), got {a.shape}")

@@ -204,9 +204,7 @@ class FlockingParams:
         object.__setattr__(self, "activation_prob", float(self.activation_prob))
         check("frame", self.frame in FRAMES, f"one of {FRAMES}")
         check("n_neighbors", _is_int(self.n_neighbors) and self.n_neighbors >= 2, "an int >= 2")
-        check(
-            "n_lidar_rays", _is_int(self.n_lidar_rays) and self.n_lidar_rays >= 4, "an int >= 4"
-        )
+        check("n_lidar_rays", _is_int(self.n_lidar_rays) and self.n_lidar_rays >= 4, "an int >= 4")
         check(
             "du_tolerance",
             _is_number(self.du_tolerance) and 0 < self.du_tolerance < 0.5,
@@ -230,9 +228,7 @@ class FlockingParams:
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(kwargs) - names)
         if unknown:
-            raise TypeError(
-                f"unknown parameter(s) {unknown}; allowed: {sorted(names)}"
-            )
+            raise TypeError(f"unknown parameter(s) {unknown}; allowed: {sorted(names)}")
         return cls(**kwargs)
 
     def replace(self, **changes: Any) -> FlockingParams:

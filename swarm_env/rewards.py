@@ -26,9 +26,7 @@ from swarm_env.sensing import Neighbors
 TERMS = ("distance_matrix", "goal_progress", "obstacle_contact", "safety", "isolation")
 
 
-def triangle_pair_errors(
-    positions: np.ndarray, neighbors: Neighbors, d_u: float
-) -> np.ndarray:
+def triangle_pair_errors(positions: np.ndarray, neighbors: Neighbors, d_u: float) -> np.ndarray:
     """(N, 3) squared errors (dist - d_u)² of the pairs (i,s1), (i,s2), (s1,s2) of T_i.
 
     s1, s2 are the two nearest robots within SB; NaN where a neighbour is missing.
@@ -55,7 +53,9 @@ def reward_terms(
     w = params.reward_weights
     d_u = params.d_u
     cap = d_u * d_u
-    errors = np.minimum(np.nan_to_num(triangle_pair_errors(positions, neighbors, d_u), nan=cap), cap)
+    errors = np.minimum(
+        np.nan_to_num(triangle_pair_errors(positions, neighbors, d_u), nan=cap), cap
+    )
     nearest = neighbors.distance[:, 0]
     return {
         "distance_matrix": -w.distance_matrix * errors.sum(axis=1) / cap,

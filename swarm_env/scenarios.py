@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -109,8 +110,8 @@ class Scenario:
             motion = None
             if ob.motion is not None:
                 motion = Patrol(
-                    tuple(tf(np.array(ob.motion.start)) - off),  # type: ignore[arg-type]
-                    tuple(tf(np.array(ob.motion.end)) - off),  # type: ignore[arg-type]
+                    tuple(tf(np.array(ob.motion.start)) - off),
+                    tuple(tf(np.array(ob.motion.end)) - off),
                     ob.motion.speed,
                 )
             obstacles.append(Obstacle(tf(ob.vertices), motion))
@@ -129,7 +130,7 @@ class Scenario:
             description=self.description,
         )
 
-    def _key(self) -> tuple:
+    def _key(self) -> tuple[Any, ...]:
         return (
             self.name,
             self.obstacles,
@@ -149,7 +150,7 @@ class Scenario:
     def __hash__(self) -> int:
         return hash(self._key())
 
-    def __reduce__(self):  # type: ignore[no-untyped-def]
+    def __reduce__(self) -> tuple[Any, ...]:
         # Rebuild through __init__ so validation runs again on unpickling.
         return (
             Scenario,
@@ -193,8 +194,9 @@ def fig7(d_u: float = 1.0) -> Scenario:
     A wide central obstacle (8 d_u across) stands in the way of a ~10 d_u-wide swarm of 100
     robots, flanked by two walls, so the swarm must split into two groups through 5 d_u-wide
     passages; a second row of two obstacles splits the groups again and leaves a wide centre
-    gap where they can merge; the goal line lies behind them. The start square is centred 4 d_u behind the origin,
-    so the swarm has room to form its lattice before it sees the first obstacle.
+    gap where they can merge; the goal line lies behind them. The start square is centred
+    4 d_u behind the origin, so the swarm has room to form its lattice before it sees the
+    first obstacle.
     """
     s = d_u
     obstacles = (
@@ -264,9 +266,7 @@ def get_scenario(scenario: str | Scenario, d_u: float = 1.0) -> Scenario:
         return scenario
     if isinstance(scenario, str) and scenario in SCENARIOS:
         return SCENARIOS[scenario](d_u)
-    raise ValueError(
-        f"scenario must be a Scenario or one of {sorted(SCENARIOS)}, got {scenario!r}"
-    )
+    raise ValueError(f"scenario must be a Scenario or one of {sorted(SCENARIOS)}, got {scenario!r}")
 
 
 def sample_start_positions(

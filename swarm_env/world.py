@@ -155,7 +155,11 @@ class FlockingWorld:
         obs = self.observe()
         assert self.neighbors is not None
         terms = rewards.reward_terms(
-            self.positions, self.last_displacement, contacts, self.neighbors, self.goal_dir,
+            self.positions,
+            self.last_displacement,
+            contacts,
+            self.neighbors,
+            self.goal_dir,
             self.params,
         )
         return StepResult(obs, rewards.total_reward(terms), terms, contacts, active)

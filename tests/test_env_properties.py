@@ -19,7 +19,7 @@ def random_rollout(env, seed: int, steps: int) -> list[np.ndarray]:
     out = []
     for _ in range(steps):
         acts = rng.uniform(-1, 1, (len(env.agents), 2))
-        env.step(dict(zip(env.agents, acts)))
+        env.step(dict(zip(env.agents, acts, strict=False)))
         out.append(env.unwrapped.positions)
     return out
 
@@ -54,15 +54,15 @@ def test_observation_space_is_the_same_object() -> None:
 def test_same_seed_same_200_step_rollout_exactly(kwargs: dict) -> None:
     a = random_rollout(flocking_v0.parallel_env(n_robots=60, max_cycles=300, **kwargs), 7, 200)
     b = random_rollout(flocking_v0.parallel_env(n_robots=60, max_cycles=300, **kwargs), 7, 200)
-    for pa, pb in zip(a, b):
+    for pa, pb in zip(a, b, strict=False):
         np.testing.assert_array_equal(pa, pb)
 
 
 def test_different_seeds_differ() -> None:
     env = flocking_v0.parallel_env(n_robots=30, scenario="open")
-    o1, _ = env.reset(seed=1)
+    _o1, _ = env.reset(seed=1)
     p1 = env.unwrapped.positions
-    o2, _ = env.reset(seed=2)
+    _o2, _ = env.reset(seed=2)
     assert not np.array_equal(p1, env.unwrapped.positions)
 
 
@@ -83,7 +83,7 @@ def test_no_robot_inside_an_obstacle_over_long_random_rollouts(scenario: str) ->
     # Push the swarm toward the obstacles: actions biased along the goal direction.
     for _ in range(400):
         acts = np.clip(rng.normal([0.8, 0.0], 0.6, (80, 2)), -1, 1)
-        env.step(dict(zip(env.agents, acts)))
+        env.step(dict(zip(env.agents, acts, strict=False)))
         assert not world.field.contains(world.positions).any(), world.t
     assert world.contact_count > 0  # the test did reach obstacles
 
@@ -187,7 +187,7 @@ def test_lidar_matches_obstacle_field() -> None:
     env = flocking_v0.parallel_env(n_robots=100, scenario="corridor", n_lidar_rays=8)
     obs, _ = env.reset(seed=0)
     positions = np.array([[0.0, 8.0], [-5.0, 9.0], [0.0, -10.0]])
-    pad = np.vstack([positions, env.unwrapped.positions[3:] + [0, -60]])
+    pad = np.vstack([positions, [*env.unwrapped.positions[3:], 0, -60]])
     obs, _ = env.reset(seed=0, options={"positions": pad})
     lidar = obs["robot_1"][env.unwrapped.layout.lidar]
     # robot 1 at (-5, 9): the wall's lower face y=10 is 1 away straight ahead (ray 0 = +y)
@@ -222,8 +222,12 @@ def test_truncation_at_max_cycles_and_fixed_agent_set() -> None:
 
 def test_pickle_and_deepcopy_keep_parameters_and_state() -> None:
     env = flocking_v0.parallel_env(
-        n_robots=12, scenario="fig9", frame="random", sensing_radius=2.5,
-        reward_weights={"safety": 3.0}, max_cycles=50,
+        n_robots=12,
+        scenario="fig9",
+        frame="random",
+        sensing_radius=2.5,
+        reward_weights={"safety": 3.0},
+        max_cycles=50,
     )
     env.reset(seed=3)
     env.step({a: np.full(2, 0.5) for a in env.agents})
@@ -231,8 +235,8 @@ def test_pickle_and_deepcopy_keep_parameters_and_state() -> None:
         assert clone.unwrapped.params == env.unwrapped.params
         np.testing.assert_array_equal(clone.unwrapped.positions, env.unwrapped.positions)
         acts = {a: np.full(2, -0.3) for a in env.agents}
-        o1, r1, *_ = clone.step(acts)
-        o2, r2, *_ = copy.deepcopy(env).step(acts)
+        _o1, r1, *_ = clone.step(acts)
+        _o2, r2, *_ = copy.deepcopy(env).step(acts)
         assert r1 == r2
 
 
