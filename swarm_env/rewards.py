@@ -1,8 +1,10 @@
 """Per-robot reward terms. Each term is returned separately so ``infos`` can report it.
 
 The reward must not depend on which policy acts, so the triangle of the Distance Matrix
-(paper eq. 1) is taken from the robot's own observation: T_i = {p_i, its two nearest robots
-within SB}, never from a controller's choice of s1/s2.
+(paper eq. 1) is taken from the robot's own observation by a fixed rule, never from a
+controller's choice: T_i = {p_i, s1, s2} with s1 its nearest observed robot and s2 the
+observed robot on the shortest path p_i -> s2 -> s1 (the paper's rule for s2, §4.1). The
+same rule defines the ``distance_matrix_error`` metric, so a perfect lattice scores 0.
 
 | term              | value per robot and step                                               |
 |-------------------|------------------------------------------------------------------------|
@@ -29,15 +31,23 @@ TERMS = ("distance_matrix", "goal_progress", "obstacle_contact", "safety", "isol
 def triangle_pair_errors(positions: np.ndarray, neighbors: Neighbors, d_u: float) -> np.ndarray:
     """(N, 3) squared errors (dist - d_u)² of the pairs (i,s1), (i,s2), (s1,s2) of T_i.
 
-    s1, s2 are the two nearest robots within SB; NaN where a neighbour is missing.
+    As ``swarm_env.metrics.triangle_errors``: s1 is the nearest observed robot, s2 the
+    observed robot (≠ s1) minimising dist(p_s1, p_s2) + dist(p_s2, p_i), the paper's rule
+    for s2 (§4.1). Here s2 is sought among the K observed robots (what the robot sees).
+    NaN where a neighbour is missing.
     """
-    n = len(positions)
+    n, k = neighbors.index.shape
     padded = np.concatenate([positions, np.full((1, 2), np.nan)])
-    p1 = padded[neighbors.index[:, 0]]
-    p2 = padded[neighbors.index[:, 1]]
+    seen = padded[neighbors.index]  # (N, K, 2), NaN in empty slots
+    legs = np.hypot(*np.moveaxis(seen - seen[:, :1], -1, 0))  # dist(p_s1, p_k)
+    cost = np.where(neighbors.valid, neighbors.distance + legs, np.inf)
+    cost[:, 0] = np.inf
+    s2 = np.argmin(cost, axis=1) if k > 1 else np.zeros(n, dtype=np.intp)
+    rows = np.arange(n)
+    has_two = neighbors.valid[:, 1] if k > 1 else np.zeros(n, dtype=bool)
     d_1 = np.where(neighbors.valid[:, 0], neighbors.distance[:, 0], np.nan)
-    d_2 = np.where(neighbors.valid[:, 1], neighbors.distance[:, 1], np.nan)
-    d_12 = np.hypot(*(p1 - p2).T) if n else np.empty(0)
+    d_2 = np.where(has_two, neighbors.distance[rows, s2], np.nan)
+    d_12 = np.where(has_two, legs[rows, s2], np.nan)
     return (np.stack([d_1, d_2, d_12], axis=1) - d_u) ** 2
 
 

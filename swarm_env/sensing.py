@@ -41,17 +41,32 @@ def nearest_neighbors(positions: np.ndarray, k: int, radius: float) -> Neighbors
     """
     n = len(positions)
     if n <= DENSE_MAX:
-        diff = positions[None, :, :] - positions[:, None, :]
-        d2 = np.einsum("ijk,ijk->ij", diff, diff)
-        np.fill_diagonal(d2, np.inf)
-        d2[d2 > radius * radius] = np.inf
         kk = min(k, n - 1)
         if kk <= 0:
             index = np.full((n, k), n, dtype=np.intp)
             return Neighbors(index, np.full((n, k), np.inf), np.zeros((n, k), dtype=bool))
-        # A stable sort on distance keeps ties in index order.
-        order = np.argsort(d2, axis=1, kind="stable")[:, :kk]
-        dist = np.sqrt(np.take_along_axis(d2, order, axis=1))
+        # Squared distances from x and y separately: cheaper than an (N, N, 2) array.
+        x, y = positions[:, 0], positions[:, 1]
+        d2 = np.subtract.outer(x, x)
+        np.square(d2, out=d2)
+        dy = np.subtract.outer(y, y)
+        np.square(dy, out=dy)
+        d2 += dy
+        np.fill_diagonal(d2, np.inf)
+        d2[d2 > radius * radius] = np.inf
+        if kk < n - 1:
+            # The kk smallest per row (unordered), then order them: O(N) per row, not N log N.
+            part = np.argpartition(d2, kk - 1, axis=1)[:, :kk]
+        else:
+            part = np.broadcast_to(np.arange(n), (n, n))
+        cand = np.take_along_axis(d2, part, axis=1)
+        # Order by distance, ties by index, so the result does not depend on the method.
+        key = np.lexsort((part, cand), axis=1)
+        order = np.take_along_axis(part, key, axis=1)
+        dist = np.sqrt(np.take_along_axis(cand, key, axis=1))
+        if kk == n - 1:
+            # All other robots are candidates; self (inf on the diagonal) sorts last: drop it.
+            order, dist = order[:, :kk], dist[:, :kk]
     else:
         kk = min(k, n - 1)
         dist, order = cKDTree(positions).query(positions, k=kk + 1, distance_upper_bound=radius)
@@ -77,10 +92,21 @@ def nearest_neighbors(positions: np.ndarray, k: int, radius: float) -> Neighbors
     return Neighbors(order, dist, valid)
 
 
-def rotation_matrices(angles: np.ndarray) -> np.ndarray:
-    """(N, 2, 2) matrices rotating world vectors into each robot's frame (by -angle)."""
-    c, s = np.cos(angles), np.sin(angles)
-    return np.stack([np.stack([c, s], -1), np.stack([-s, c], -1)], -2)
+def to_local(vectors: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
+    """World vectors (N, ..., 2) into each robot's frame: rotate by -angle of robot n.
+
+    ``cos``/``sin`` are (N,) of each robot's frame angle. Elementwise, not a batched matmul:
+    much cheaper for 2-D.
+    """
+    shape = (-1,) + (1,) * (vectors.ndim - 2)
+    c, s = cos.reshape(shape), sin.reshape(shape)
+    x, y = vectors[..., 0], vectors[..., 1]
+    return np.stack([c * x + s * y, c * y - s * x], axis=-1)
+
+
+def to_world(vectors: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
+    """Robot-frame vectors (N, ..., 2) into the world frame: rotate by +angle of robot n."""
+    return to_local(vectors, cos, -sin)
 
 
 def observe(
@@ -94,20 +120,20 @@ def observe(
     """Every robot's observation, (N, obs_dim) float32, laid out as ``params.layout``.
 
     ``frame_angles[i]`` is the direction of robot i's x axis in the world frame.
+    ``neighbors`` may be passed when already known for these positions.
     """
     n = len(positions)
     layout = params.layout
     k, n_rays, sb = params.n_neighbors, params.n_lidar_rays, params.sensing_radius
     if neighbors is None:
         neighbors = nearest_neighbors(positions, k, sb)
-    to_local = rotation_matrices(frame_angles)  # (N,2,2)
-    obs = np.zeros((n, layout.size), dtype=np.float32)
+    cos, sin = np.cos(frame_angles), np.sin(frame_angles)
+    obs = np.empty((n, layout.size), dtype=np.float32)
 
-    obs[:, layout.goal] = to_local @ goal_dir
+    obs[:, layout.goal] = to_local(np.broadcast_to(goal_dir, (n, 2)), cos, sin)
 
     padded = np.concatenate([positions, np.zeros((1, 2))])  # index N -> a dummy row
-    rel = padded[neighbors.index] - positions[:, None, :]  # (N,K,2) world frame
-    rel = np.einsum("nij,nkj->nki", to_local, rel)
+    rel = to_local(padded[neighbors.index] - positions[:, None, :], cos, sin)  # (N, K, 2)
     rel[~neighbors.valid] = 0.0
     obs[:, layout.neighbors] = rel.reshape(n, 2 * k)
     obs[:, layout.neighbor_mask] = neighbors.valid

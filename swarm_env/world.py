@@ -26,7 +26,7 @@ from swarm_env import rewards
 from swarm_env.obstacles import ObstacleField
 from swarm_env.params import FlockingParams
 from swarm_env.scenarios import sample_start_positions
-from swarm_env.sensing import Neighbors, observe, rotation_matrices
+from swarm_env.sensing import Neighbors, observe, to_world
 
 
 @dataclass
@@ -56,6 +56,7 @@ class FlockingWorld:
         self.positions = np.zeros((self.n_robots, 2))
         self.start_positions = self.positions.copy()
         self.frame_angles = np.zeros(self.n_robots)
+        self._cos, self._sin = np.ones(self.n_robots), np.zeros(self.n_robots)
         self.contact_count = 0
         self.last_displacement = np.zeros((self.n_robots, 2))
         self.neighbors: Neighbors | None = None
@@ -99,6 +100,7 @@ class FlockingWorld:
             self.frame_angles = np.full(self.n_robots, angle)
         else:
             self.frame_angles = rng.uniform(0.0, 2 * np.pi, self.n_robots)
+        self._cos, self._sin = np.cos(self.frame_angles), np.sin(self.frame_angles)
         self.start_positions = self.positions.copy()
         self.contact_count = 0
         self.last_displacement = np.zeros((self.n_robots, 2))
@@ -130,9 +132,7 @@ class FlockingWorld:
         a = np.clip(actions, -1.0, 1.0)
         norm = np.hypot(a[:, 0], a[:, 1])
         a = a / np.maximum(norm, 1.0)[:, None]
-        # rotation_matrices rotates world -> local; its transpose rotates local -> world.
-        to_local = rotation_matrices(self.frame_angles)
-        return np.einsum("nji,nj->ni", to_local, a) * self.params.max_step
+        return to_world(a, self._cos, self._sin) * self.params.max_step
 
     def step(self, actions: np.ndarray) -> StepResult:
         """Advance one cycle with validated (N, 2) finite actions."""

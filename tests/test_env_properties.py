@@ -187,7 +187,7 @@ def test_lidar_matches_obstacle_field() -> None:
     env = flocking_v0.parallel_env(n_robots=100, scenario="corridor", n_lidar_rays=8)
     obs, _ = env.reset(seed=0)
     positions = np.array([[0.0, 8.0], [-5.0, 9.0], [0.0, -10.0]])
-    pad = np.vstack([positions, [*env.unwrapped.positions[3:], 0, -60]])
+    pad = np.vstack([positions, env.unwrapped.positions[3:] + np.array([0.0, -60.0])])
     obs, _ = env.reset(seed=0, options={"positions": pad})
     lidar = obs["robot_1"][env.unwrapped.layout.lidar]
     # robot 1 at (-5, 9): the wall's lower face y=10 is 1 away straight ahead (ray 0 = +y)
@@ -257,3 +257,27 @@ def test_state_has_positions_and_matches_state_space() -> None:
     s = env.state()
     assert s.shape == env.state_space.shape and s.dtype == np.float32
     np.testing.assert_allclose(s[:14], env.unwrapped.positions.ravel(), atol=1e-5)
+
+
+def test_distance_matrix_reward_agrees_with_the_metric_and_is_zero_on_a_lattice() -> None:
+    from swarm_env import metrics
+
+    # A perfect triangular lattice patch of side d_u: every interior robot scores 0.
+    ii, jj = np.meshgrid(np.arange(8), np.arange(8))
+    lattice = np.column_stack([ii.ravel() + 0.5 * (jj.ravel() % 2), jj.ravel() * np.sqrt(3) / 2])
+    env = flocking_v0.parallel_env(n_robots=len(lattice), scenario="open")
+    env.reset(options={"positions": lattice})
+    _, _, _, _, infos = env.step({a: np.zeros(2) for a in env.agents})
+    reward = -np.array([infos[a]["distance_matrix"] for a in env.agents])
+    errors = metrics.triangle_errors(lattice, env.unwrapped.params.sensing_radius)
+    np.testing.assert_allclose(reward, np.minimum(errors, 3.0), atol=1e-9)
+    assert np.allclose(errors, 0.0, atol=1e-12)
+    # A jittered swarm: the reward's triangle is the metric's (errors below the cap).
+    rng = np.random.default_rng(0)
+    jittered = lattice + rng.normal(0, 0.05, lattice.shape)
+    env.reset(options={"positions": jittered})
+    _, _, _, _, infos = env.step({a: np.zeros(2) for a in env.agents})
+    reward = -np.array([infos[a]["distance_matrix"] for a in env.agents])
+    errors = metrics.triangle_errors(jittered, env.unwrapped.params.sensing_radius)
+    assert errors.max() < 1.0 and errors.max() > 1e-3
+    np.testing.assert_allclose(reward, errors, rtol=1e-9)

@@ -1,0 +1,677 @@
+"""Metrics of a swarm's state: plain functions of positions (and obstacle polygons).
+
+Every policy (the rule controller, a learned policy, a random one) is scored by these same
+functions, so each quantity has exactly one definition, stated in its docstring. They take
+world-frame arrays only: no environment, no policy, no robot identities.
+
+Conventions used throughout:
+
+- ``positions`` is an ``(N, 2)`` float array; ``dist`` is the Euclidean distance.
+- "Within r" means ``dist <= r`` (inclusive). Every inclusive comparison allows a float
+  slack of ``1e-9`` times its length scale, so that a pair placed exactly on a boundary by
+  hand (e.g. at ``(1 + δ)·d_u``) counts whatever the rounding.
+- Neighbour queries use ``scipy.spatial.cKDTree``; nothing builds an ``N×N`` dense matrix,
+  so every function handles N = 1 .. 10,000 robots.
+- NaN means "undefined for this state" (e.g. no robot has two robots within SB); ``inf``
+  means "no such pair or obstacle" (e.g. ``min_pair_distance`` of one robot).
+
+Paper: Lee & Chong (2008), "Adaptive Flocking of Robot Swarms"; equations cited by number.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+SecondNeighbor = Literal["nearest", "shortest_path"]
+
+# Relative float slack on inclusive boundaries (see the module docstring).
+_REL_SLACK = 1e-9
+# A robot whose displacement is at most this (world units) "did not move" (order_parameter).
+_MIN_DISPLACEMENT = 1e-12
+# Robots handled per block in point-to-polygon distances: memory stays ~ block × edges.
+_CLEARANCE_BLOCK = 4096
+
+__all__ = [
+    "arrival_fraction",
+    "distance_matrix_error",
+    "goal_progress",
+    "link_length_error",
+    "lyapunov_terms",
+    "min_pair_distance",
+    "n_components",
+    "neighbor_histogram",
+    "neighbors_at_du",
+    "obstacle_clearance",
+    "obstacle_distances",
+    "order_parameter",
+    "pair_distances_within",
+    "split_merge_events",
+    "summary",
+    "swarm_labels",
+    "triangle_errors",
+]
+
+
+# ---- helpers --------------------------------------------------------------------------------
+def _as_positions(positions: ArrayLike, name: str = "positions") -> FloatArray:
+    """Validate and convert to a float64 ``(N, 2)`` array (N may be 0)."""
+    arr = np.asarray(positions, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (N, 2), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite")
+    return arr
+
+
+def _positive(value: float, name: str) -> float:
+    v = float(value)
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return v
+
+
+def _norm(v: FloatArray) -> FloatArray:
+    """Euclidean norm over the last axis. One formula everywhere, so that a pair gets
+    bit-identical distances in every function and boundary decisions agree."""
+    return np.asarray(np.sqrt(np.einsum("...k,...k->...", v, v)), dtype=np.float64)
+
+
+def _unit(goal_dir: ArrayLike) -> FloatArray:
+    g = np.asarray(goal_dir, dtype=np.float64).reshape(-1)
+    if g.shape != (2,) or not np.all(np.isfinite(g)):
+        raise ValueError(f"goal_dir must be a finite 2-vector, got {goal_dir!r}")
+    n = float(np.hypot(g[0], g[1]))
+    if n == 0.0:
+        raise ValueError("goal_dir must be nonzero")
+    return g / n
+
+
+def _k_nearest_others(
+    tree: cKDTree, pos: FloatArray, rows: IntArray, k: int, radius: float
+) -> tuple[IntArray, FloatArray]:
+    """The k nearest *other* robots of robots ``rows`` within ``radius`` (inclusive).
+
+    Returns ``(idx (R, k), dist (R, k))``, nearest first; empty slots have ``idx = -1`` and
+    ``dist = inf``. Robot i itself is removed by index, not by "distance 0": coincident
+    robots also sit at distance 0 and the tree orders ties arbitrarily.
+    """
+    n = len(pos)
+    k_query = min(k + 1, n)
+    # cKDTree.query's bound is strict (<): inflate it and apply the inclusive test here.
+    _, idx = tree.query(pos[rows], k=k_query, distance_upper_bound=radius * (1 + 4 * _REL_SLACK))
+    idx = np.asarray(idx, dtype=np.intp).reshape(len(rows), k_query)
+    valid = (idx < n) & (idx != rows[:, None])
+    safe = np.where(valid, idx, 0)
+    dist = _norm(pos[safe] - pos[rows][:, None, :])
+    valid &= dist <= radius * (1 + _REL_SLACK)
+    dist = np.where(valid, dist, np.inf)
+    # Stable sort on distance: self and dropped slots (inf) go last, tree order kept on ties.
+    order = np.argsort(dist, axis=1, kind="stable")
+    dist = np.take_along_axis(dist, order, axis=1)
+    idx = np.take_along_axis(np.where(valid, idx, -1), order, axis=1)
+    if idx.shape[1] < k:  # fewer robots than k + 1 in the swarm: pad
+        pad = k - idx.shape[1]
+        idx = np.pad(idx, ((0, 0), (0, pad)), constant_values=-1)
+        dist = np.pad(dist, ((0, 0), (0, pad)), constant_values=np.inf)
+    return idx[:, :k], dist[:, :k]
+
+
+def _triangle_neighbors(
+    pos: FloatArray, sensing_radius: float, second_neighbor: str
+) -> tuple[IntArray, IntArray]:
+    """The robots (s1, s2) that form T_i with robot i (see ``triangle_errors``); -1 for a
+    robot with fewer than two robots within SB."""
+    if second_neighbor not in ("nearest", "shortest_path"):
+        raise ValueError(
+            f"second_neighbor must be 'nearest' or 'shortest_path', got {second_neighbor!r}"
+        )
+    n = len(pos)
+    s1 = np.full(n, -1, dtype=np.intp)
+    s2 = np.full(n, -1, dtype=np.intp)
+    if n < 3:
+        return s1, s2  # nobody has two other robots
+    tree = cKDTree(pos)
+    everyone = np.arange(n, dtype=np.intp)
+    idx, dist = _k_nearest_others(tree, pos, everyone, 2, sensing_radius)
+    rows = np.flatnonzero(idx[:, 1] >= 0)
+    s1[rows] = idx[rows, 0]
+    s2[rows] = idx[rows, 1]
+    if second_neighbor == "nearest" or len(rows) == 0:
+        return s1, s2
+
+    # "shortest_path" (paper §4.1, Fig. 4(b)): s2 minimises dist(s1, s2) + dist(s2, i).
+    # Candidate bound: with r1 = dist(i, s1) and r2 = dist(i, second nearest), the second
+    # nearest costs <= r2 + (r1 + r2), and a robot at distance ρ costs >= 2ρ - r1, so a better
+    # s2 lies within ρ <= r1 + r2. Query the k nearest, doubling k only for the robots whose
+    # k-th neighbour is still inside that bound (a few rounds; no loop over robots).
+    bound = np.minimum(dist[rows, 0] + dist[rows, 1], sensing_radius)
+    best = s2[rows].copy()
+    best_cost = dist[rows, 1] + _norm(pos[best] - pos[s1[rows]])
+    todo = np.arange(len(rows))
+    k = 8
+    while len(todo):
+        k_eff = min(k, n - 1)
+        r = rows[todo]
+        cand, cdist = _k_nearest_others(tree, pos, r, k_eff, sensing_radius)
+        ok = (cand >= 0) & (cand != s1[r][:, None]) & (cdist <= bound[todo, None])
+        safe = np.where(ok, cand, 0)
+        cost = np.where(ok, cdist + _norm(pos[safe] - pos[s1[r]][:, None, :]), np.inf)
+        j = np.argmin(cost, axis=1)  # first minimum: the nearer robot wins a tie
+        c = cost[np.arange(len(todo)), j]
+        better = c < best_cost[todo]
+        best_cost[todo[better]] = c[better]
+        best[todo[better]] = cand[np.arange(len(todo)), j][better]
+        # More candidates can exist only where the last slot is a robot still inside the bound.
+        more = (cand[:, -1] >= 0) & (cdist[:, -1] <= bound[todo]) & (k_eff < n - 1)
+        todo = todo[more]
+        k *= 2
+    s2[rows] = best
+    return s1, s2
+
+
+# ---- pairs and neighbours at d_u ------------------------------------------------------------
+def pair_distances_within(
+    positions: ArrayLike, radius: float
+) -> tuple[IntArray, IntArray, FloatArray]:
+    """All unordered pairs of robots with ``dist <= radius``.
+
+    Definition: the pairs (i, j) with i < j and ``dist(p_i, p_j) <= radius`` (float slack
+    ``1e-9·radius``), sorted by (i, j).
+
+    Args:
+        positions: ``(N, 2)`` robot positions.
+        radius: the pair distance bound, > 0.
+
+    Returns:
+        ``(i (P,), j (P,), dist (P,))``.
+    """
+    pos = _as_positions(positions)
+    r = _positive(radius, "radius")
+    if len(pos) < 2:
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty.copy(), np.zeros(0)
+    # The tree's test is inclusive, but its rounding may differ from ours: query a hair wider
+    # and decide with _norm, so every function sees the same pairs.
+    pairs = cKDTree(pos).query_pairs(r * (1 + 4 * _REL_SLACK), output_type="ndarray")
+    pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
+    i = np.minimum(pairs[:, 0], pairs[:, 1])
+    j = np.maximum(pairs[:, 0], pairs[:, 1])
+    dist = _norm(pos[j] - pos[i])
+    keep = dist <= r * (1 + _REL_SLACK)
+    i, j, dist = i[keep], j[keep], dist[keep]
+    order = np.lexsort((j, i))
+    return i[order], j[order], dist[order]
+
+
+def neighbors_at_du(positions: ArrayLike, d_u: float = 1.0, tolerance: float = 0.1) -> IntArray:
+    """Number of robots at the uniform distance d_u from each robot (paper Figs. 8 and 11).
+
+    Definition: for robot i, the number of robots j ≠ i with ``|dist(p_i, p_j) - d_u| <=
+    tolerance·d_u`` (float slack ``1e-9·d_u``). With the default δ = 0.1 a pair at 0.9..1.1
+    d_u counts. In a perfect triangular lattice an interior robot has 6.
+
+    Args:
+        positions: ``(N, 2)`` robot positions.
+        d_u: the uniform distance, > 0.
+        tolerance: δ, a fraction of d_u, >= 0.
+
+    Returns:
+        ``(N,)`` int counts.
+    """
+    pos = _as_positions(positions)
+    du = _positive(d_u, "d_u")
+    tol = float(tolerance)
+    if not (math.isfinite(tol) and tol >= 0):
+        raise ValueError(f"tolerance must be a finite number >= 0, got {tolerance!r}")
+    i, j, dist = pair_distances_within(pos, (1 + tol) * du)
+    at = np.abs(dist - du) <= tol * du + _REL_SLACK * du
+    n = len(pos)
+    return (np.bincount(i[at], minlength=n) + np.bincount(j[at], minlength=n)).astype(np.intp)
+
+
+def neighbor_histogram(counts: ArrayLike, max_k: int = 6) -> IntArray:
+    """Histogram of per-robot neighbour counts (the curves of paper Figs. 8 and 11).
+
+    Definition: entry k (k = 0 .. max_k) is the number of robots with exactly k neighbours
+    at d_u, except the last entry, which counts every robot with max_k *or more* (counts
+    above max_k are clipped into max_k). The entries sum to N.
+
+    Args:
+        counts: ``(N,)`` non-negative ints, e.g. from ``neighbors_at_du``.
+        max_k: the last bin, >= 0 (6: a hexagon is full).
+
+    Returns:
+        ``(max_k + 1,)`` int array.
+    """
+    c = np.asarray(counts).reshape(-1)
+    if c.size and (np.any(c < 0) or not np.all(np.mod(c, 1) == 0)):
+        raise ValueError("counts must be non-negative integers")
+    if isinstance(max_k, bool) or int(max_k) != max_k or max_k < 0:
+        raise ValueError(f"max_k must be an int >= 0, got {max_k!r}")
+    clipped = np.minimum(c.astype(np.intp), int(max_k))
+    return np.bincount(clipped, minlength=int(max_k) + 1).astype(np.intp)
+
+
+# ---- Distance Matrix and Lyapunov terms (paper eqs. 1, 5, 7) --------------------------------
+def triangle_errors(
+    positions: ArrayLike,
+    sensing_radius: float,
+    d_u: float = 1.0,
+    *,
+    second_neighbor: SecondNeighbor = "shortest_path",
+) -> FloatArray:
+    """Per-robot Distance-Matrix error of its triangle T_i (paper eq. 1).
+
+    Definition: T_i = {p_i, p_s1, p_s2}, where s1 is the robot nearest to i within SB
+    (``dist <= sensing_radius``) and s2 (default ``second_neighbor="shortest_path"``) the
+    robot within SB (≠ s1) minimising ``dist(p_s1, p_s2) + dist(p_s2, p_i)``, the paper's
+    rule for s2 (§4.1, Fig. 4(b)); nearer robot on ties. The error is the sum over the three
+    pairs (m, n) of T_i of ``(dist(p_m, p_n) - d_u)^2``, i.e. the sum of the upper triangle
+    of D_i (eq. 1). NaN for a robot with fewer than two robots within SB.
+
+    Why not simply the two nearest robots (``second_neighbor="nearest"``, kept as an
+    option): on a perfect triangular lattice six robots tie at d_u and the two nearest may
+    lie 120° or 180° apart, scoring (√3-1)² or 1 instead of 0 (mean 0.17 on a perfect
+    30×30 lattice), so that reading cannot tell a perfect lattice from a poor one.
+
+    Args:
+        positions: ``(N, 2)`` robot positions.
+        sensing_radius: SB, > 0.
+        d_u: the uniform distance, > 0.
+        second_neighbor: ``"shortest_path"`` (default) or ``"nearest"``.
+
+    Returns:
+        ``(N,)`` float, NaN where undefined.
+    """
+    pos = _as_positions(positions)
+    sb = _positive(sensing_radius, "sensing_radius")
+    du = _positive(d_u, "d_u")
+    s1, s2 = _triangle_neighbors(pos, sb, second_neighbor)
+    out = np.full(len(pos), np.nan)
+    ok = s1 >= 0
+    p, a, b = pos[ok], pos[s1[ok]], pos[s2[ok]]
+    out[ok] = (_norm(a - p) - du) ** 2 + (_norm(b - p) - du) ** 2 + (_norm(b - a) - du) ** 2
+    return out
+
+
+def _nanmean(values: FloatArray) -> float:
+    """Mean over the finite entries; NaN (without a warning) if there are none."""
+    finite = values[np.isfinite(values)]
+    return float(finite.mean()) if finite.size else math.nan
+
+
+def distance_matrix_error(
+    positions: ArrayLike,
+    sensing_radius: float,
+    d_u: float = 1.0,
+    *,
+    second_neighbor: SecondNeighbor = "shortest_path",
+) -> float:
+    """Swarm Distance-Matrix error: mean of ``triangle_errors`` over defined robots.
+
+    Definition: the mean of the per-robot triangle error (eq. 1, see ``triangle_errors``)
+    over the robots that have at least two robots within SB; robots with fewer are left out.
+    NaN if no robot has two. 0 exactly when every such robot's T_i is equilateral of side d_u.
+
+    Args:
+        positions: ``(N, 2)`` robot positions.
+        sensing_radius: SB, > 0.
+        d_u: the uniform distance, > 0.
+        second_neighbor: how s2 is chosen, as in ``triangle_errors``.
+
+    Returns:
+        A float (NaN if undefined).
+    """
+    return _nanmean(
+        triangle_errors(positions, sensing_radius, d_u, second_neighbor=second_neighbor)
+    )
+
+
+def lyapunov_terms(
+    positions: ArrayLike,
+    sensing_radius: float,
+    d_u: float = 1.0,
+    *,
+    second_neighbor: SecondNeighbor = "shortest_path",
+) -> dict[str, FloatArray]:
+    """Per-robot Lyapunov functions of the local interaction (eq. 5) and maintenance (eq. 7).
+
+    Definition, on the triangle T_i = {p_i, p_s1, p_s2} of ``triangle_errors``:
+
+    - ``d_i = dist(p_i, p_ct)``, p_ct the centroid of T_i; ``d_r = d_u/√3`` (§3);
+    - ``α_i`` the interior angle ∠p_s1 p_i p_s2 at p_i, in [0°, 180°];
+    - ``f_l = ½(d_i − d_r)² + ½(60° − α_i)²`` with α_i **in degrees**, as eq. 5 is written
+      (so the angle term dominates: a 1° error weighs as much as a 1 d_u distance error);
+    - ``f_l_rad``: the same with α_i and 60° in radians (π/3), units that match d;
+    - ``f_m = triangle error + f_l`` (eq. 7, with the degree f_l).
+
+    Every array is NaN for a robot with fewer than two robots within SB. All are 0 on an
+    equilateral triangle of side d_u.
+
+    Args:
+        positions: ``(N, 2)`` robot positions.
+        sensing_radius: SB, > 0.
+        d_u: the uniform distance, > 0.
+        second_neighbor: how s2 is chosen, as in ``triangle_errors``.
+
+    Returns:
+        Dict of ``(N,)`` float arrays: ``"d_i"``, ``"alpha_deg"``, ``"triangle_error"``,
+        ``"f_l"``, ``"f_l_rad"``, ``"f_m"``.
+    """
+    pos = _as_positions(positions)
+    sb = _positive(sensing_radius, "sensing_radius")
+    du = _positive(d_u, "d_u")
+    s1, s2 = _triangle_neighbors(pos, sb, second_neighbor)
+    n = len(pos)
+    out = {
+        key: np.full(n, np.nan)
+        for key in ("d_i", "alpha_deg", "triangle_error", "f_l", "f_l_rad", "f_m")
+    }
+    ok = s1 >= 0
+    p, a, b = pos[ok], pos[s1[ok]], pos[s2[ok]]
+    u, v = a - p, b - p
+    d_r = du / math.sqrt(3.0)
+    d_i = _norm((p + a + b) / 3.0 - p)
+    # atan2(|u×v|, u·v) is accurate at every angle (arccos of a cosine is not near 0°/180°);
+    # a coincident neighbour gives atan2(0, 0) = 0, which is finite.
+    alpha = np.arctan2(np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]), np.einsum("ij,ij->i", u, v))
+    tri = (_norm(u) - du) ** 2 + (_norm(v) - du) ** 2 + (_norm(b - a) - du) ** 2
+    f_l = 0.5 * (d_i - d_r) ** 2 + 0.5 * (60.0 - np.degrees(alpha)) ** 2
+    out["d_i"][ok] = d_i
+    out["alpha_deg"][ok] = np.degrees(alpha)
+    out["triangle_error"][ok] = tri
+    out["f_l"][ok] = f_l
+    out["f_l_rad"][ok] = 0.5 * (d_i - d_r) ** 2 + 0.5 * (math.pi / 3.0 - alpha) ** 2
+    out["f_m"][ok] = tri + f_l
+    return out
+
+
+# ---- lattice links and swarms ----------------------------------------------------------------
+def _default_link_distance(d_u: float) -> float:
+    """(1+√3)/2·d_u: midway between d_u and the next lattice distance √3·d_u."""
+    return 0.5 * (1.0 + math.sqrt(3.0)) * d_u
+
+
+def link_length_error(
+    positions: ArrayLike, d_u: float = 1.0, link_distance: float | None = None
+) -> float:
+    """Mean relative error of the lattice links' lengths.
+
+    Definition: over all unordered pairs with ``dist <= link_distance`` (the lattice links;
+    default ``(1+√3)/2·d_u``, midway between d_u and the next lattice distance √3·d_u), the
+    mean of ``|dist − d_u| / d_u``. NaN if there is no link. 0 for a perfect lattice (or a
+    line) at spacing d_u.
+
+    Args:
+        positions: ``(N, 2)`` robot positions.
+        d_u: the uniform distance, > 0.
+        link_distance: the link bound, > 0; None for the default.
+
+    Returns:
+        A float (NaN if undefined).
+    """
+    du = _positive(d_u, "d_u")
+    link = _default_link_distance(du) if link_distance is None else link_distance
+    _, _, dist = pair_distances_within(positions, _positive(link, "link_distance"))
+    return float(np.mean(np.abs(dist - du)) / du) if dist.size else math.nan
+
+
+def swarm_labels(positions: ArrayLike, link_distance: float) -> tuple[int, IntArray]:
+    """Swarms: the connected components of the link graph.
+
+    Definition: robots i and j are linked when ``dist(p_i, p_j) <= link_distance``; a swarm
+    is a connected component of that graph (so a chain of links joins two robots however far
+    apart). An isolated robot is a swarm of one. Labels are 0 .. n_components − 1, numbered
+    in order of each swarm's lowest robot index (robot 0 is always in swarm 0).
+
+    Args:
+        positions: ``(N, 2)`` robot positions.
+        link_distance: the link bound, > 0 (e.g. ``FlockingParams.link_distance``).
+
+    Returns:
+        ``(n_components, labels (N,))``.
+    """
+    pos = _as_positions(positions)
+    n = len(pos)
+    i, j, _ = pair_distances_within(pos, link_distance)
+    if n == 0:
+        return 0, np.zeros(0, dtype=np.intp)
+    graph = coo_matrix((np.ones(len(i), dtype=np.int8), (i, j)), shape=(n, n)).tocsr()
+    count, labels = connected_components(graph, directed=False)
+    return int(count), np.asarray(labels, dtype=np.intp)
+
+
+def n_components(positions: ArrayLike, link_distance: float) -> int:
+    """Number of swarms: the number of connected components of ``swarm_labels``."""
+    return swarm_labels(positions, link_distance)[0]
+
+
+def split_merge_events(component_counts: Sequence[int] | ArrayLike) -> tuple[int, int]:
+    """Split and merge events over a time series of swarm counts.
+
+    Definition: with c_t the number of swarms at step t, splits = Σ max(c_t − c_{t−1}, 0)
+    and merges = Σ max(c_{t−1} − c_t, 0): an increase by m counts m splits, a decrease by m
+    counts m merges. Net counts per step: a split and a merge in the same step cancel.
+    E.g. [1, 2, 2, 3, 1] gives (2, 2).
+
+    Args:
+        component_counts: the swarm count at each step (e.g. ``n_components`` per step).
+
+    Returns:
+        ``(splits, merges)``.
+    """
+    c = np.asarray(component_counts, dtype=np.int64).reshape(-1)
+    if c.size < 2:
+        return 0, 0
+    diff = np.diff(c)
+    return int(diff[diff > 0].sum()), int(-diff[diff < 0].sum())
+
+
+def min_pair_distance(positions: ArrayLike) -> float:
+    """Smallest distance between any two robots; ``inf`` for N < 2 (0 if two coincide)."""
+    pos = _as_positions(positions)
+    if len(pos) < 2:
+        return math.inf
+    dist, _ = cKDTree(pos).query(pos, k=2)
+    return float(np.min(dist[:, 1]))
+
+
+# ---- motion and goal --------------------------------------------------------------------------
+def order_parameter(displacements: ArrayLike) -> float:
+    """Polarisation of the swarm's motion (Vicsek order parameter).
+
+    Definition: ``|mean_i (Δp_i / |Δp_i|)|`` over the robots that moved (``|Δp_i| >
+    1e-12``); robots that did not move are left out. 1 when all movers head the same way,
+    near 0 for random headings. NaN if no robot moved.
+
+    Args:
+        displacements: ``(N, 2)`` per-robot displacement over one step (or any interval).
+
+    Returns:
+        A float in [0, 1], or NaN.
+    """
+    disp = _as_positions(displacements, "displacements")
+    length = _norm(disp)
+    moved = length > _MIN_DISPLACEMENT
+    if not np.any(moved):
+        return math.nan
+    unit = disp[moved] / length[moved, None]
+    return float(min(1.0, float(_norm(unit.mean(axis=0)))))
+
+
+def goal_progress(positions: ArrayLike, start_positions: ArrayLike, goal_dir: ArrayLike) -> float:
+    """Mean progress along the goal direction.
+
+    Definition: ``mean_i ((p_i − p0_i) · G)`` with G the unit goal direction (``goal_dir``
+    is normalised here), p0 the start positions. In world units; negative if the swarm fell
+    back. NaN for N = 0.
+    """
+    pos = _as_positions(positions)
+    start = _as_positions(start_positions, "start_positions")
+    if start.shape != pos.shape:
+        raise ValueError(f"start_positions shape {start.shape} != positions shape {pos.shape}")
+    if len(pos) == 0:
+        return math.nan
+    return float(np.mean((pos - start) @ _unit(goal_dir)))
+
+
+def arrival_fraction(positions: ArrayLike, goal_dir: ArrayLike, goal_offset: float) -> float:
+    """Fraction of robots past the goal line.
+
+    Definition: the goal line is ``{x : x · G = goal_offset}`` (G the unit goal direction,
+    world frame); the fraction of robots with ``p_i · G >= goal_offset``. NaN for N = 0.
+    """
+    pos = _as_positions(positions)
+    if len(pos) == 0:
+        return math.nan
+    return float(np.mean(pos @ _unit(goal_dir) >= float(goal_offset)))
+
+
+# ---- obstacles --------------------------------------------------------------------------------
+def _polygon_edges(polygon: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Edge start and end points of a closed polygon given by its (M, 2) vertices."""
+    v = np.asarray(polygon, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 2 or len(v) < 1 or not np.all(np.isfinite(v)):
+        raise ValueError(f"each polygon must be a finite (M, 2) array, got shape {v.shape}")
+    if len(v) > 1 and np.array_equal(v[0], v[-1]):
+        v = v[:-1]  # explicitly closed ring: drop the repeated vertex
+    return v, np.roll(v, -1, axis=0)
+
+
+def _distance_to_polygon(q: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    """Distance from points ``q (R, 2)`` to the polygon with edges a→b; 0 inside (even-odd)."""
+    ab = b - a  # (E, 2)
+    len2 = np.einsum("ij,ij->i", ab, ab)
+    aq = q[:, None, :] - a[None, :, :]  # (R, E, 2)
+    # Projection parameter clipped to the segment; a zero-length edge is its endpoint.
+    t = np.einsum("rek,ek->re", aq, ab) / np.where(len2 > 0, len2, 1.0)
+    t = np.clip(t, 0.0, 1.0)
+    closest = a[None, :, :] + t[..., None] * ab[None, :, :]
+    dist = _norm(q[:, None, :] - closest).min(axis=1)
+    # Even-odd crossing test on a horizontal ray to +x; points on the boundary are at
+    # distance 0 either way, so the boundary convention does not matter.
+    ay, by = a[None, :, 1], b[None, :, 1]
+    straddles = (ay > q[:, None, 1]) != (by > q[:, None, 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_cross = a[None, :, 0] + (q[:, None, 1] - ay) * (ab[None, :, 0] / (by - ay))
+    inside = np.count_nonzero(straddles & (q[:, None, 0] < x_cross), axis=1) % 2 == 1
+    return np.where(inside, 0.0, dist)
+
+
+def obstacle_distances(positions: ArrayLike, polygons: Sequence[ArrayLike]) -> FloatArray:
+    """Per-robot clearance: distance from each robot to the nearest obstacle.
+
+    Definition: for robot i, the minimum over polygons of the distance from p_i to the
+    polygon's boundary, or 0 if p_i is inside (or on) a polygon; ``inf`` if there are no
+    polygons. Polygons are (M, 2) vertex arrays, closed implicitly (last vertex joins the
+    first), simple (non-self-intersecting) and in either orientation.
+    """
+    pos = _as_positions(positions)
+    out = np.full(len(pos), np.inf)
+    for polygon in polygons:  # a handful of obstacles: vectorised over robots and edges
+        a, b = _polygon_edges(polygon)
+        for start in range(0, len(pos), _CLEARANCE_BLOCK):
+            block = slice(start, start + _CLEARANCE_BLOCK)
+            out[block] = np.minimum(out[block], _distance_to_polygon(pos[block], a, b))
+    return out
+
+
+def obstacle_clearance(positions: ArrayLike, polygons: Sequence[ArrayLike]) -> float:
+    """Minimum clearance of the swarm: the smallest robot-to-obstacle distance.
+
+    Definition: ``min_i`` of ``obstacle_distances`` — the minimum over robots and polygons of
+    the distance from a robot to a polygon's boundary; 0 if any robot is inside (or on) a
+    polygon; ``inf`` if there are no polygons (or no robots).
+
+    Robots are culled by bounding box: the distance to a polygon's bounding box is a lower
+    bound on the distance to the polygon, so robots are examined nearest-box-first, in
+    blocks, and the scan stops once the next box distance exceeds the best found.
+    """
+    pos = _as_positions(positions)
+    best = math.inf
+    if len(pos) == 0:
+        return best
+    for polygon in polygons:
+        a, b = _polygon_edges(polygon)
+        lo, hi = a.min(axis=0), a.max(axis=0)
+        gap = np.maximum(np.maximum(lo - pos, pos - hi), 0.0)
+        lower = _norm(gap)
+        order = np.argsort(lower, kind="stable")
+        for start in range(0, len(pos), _CLEARANCE_BLOCK):
+            block = order[start : start + _CLEARANCE_BLOCK]
+            if lower[block[0]] > best:
+                break  # no later robot can beat the best (sorted lower bounds)
+            best = min(best, float(_distance_to_polygon(pos[block], a, b).min()))
+            if best == 0.0:
+                return 0.0
+    return best
+
+
+# ---- everything for one state -----------------------------------------------------------------
+def summary(
+    positions: ArrayLike,
+    *,
+    d_u: float = 1.0,
+    sensing_radius: float | None = None,
+    tolerance: float = 0.1,
+    link_distance: float | None = None,
+    polygons: Sequence[ArrayLike] = (),
+    start_positions: ArrayLike | None = None,
+    goal_dir: ArrayLike | None = None,
+    goal_offset: float | None = None,
+) -> dict[str, Any]:
+    """All per-state metrics in one JSON-friendly dict (plain ints, floats and lists).
+
+    Keys (each as defined by the function named):
+
+    - ``n_robots``: N;
+    - ``neighbors_at_du``: list of per-robot counts (``neighbors_at_du`` with ``tolerance``);
+    - ``neighbor_histogram``: list of max_k + 1 = 7 bins (``neighbor_histogram``);
+    - ``mean_neighbors_at_du``: mean of those counts (NaN for N = 0);
+    - ``distance_matrix_error``: ``distance_matrix_error`` (s1 nearest, s2 on the shortest
+      path, within SB);
+    - ``link_length_error``: ``link_length_error`` with ``link_distance``;
+    - ``n_components``: ``n_components`` with ``link_distance``;
+    - ``min_pair_distance``: ``min_pair_distance``;
+    - ``min_obstacle_clearance``: ``obstacle_clearance`` over ``polygons``;
+    - ``goal_progress``: ``goal_progress`` (NaN without ``start_positions`` and ``goal_dir``);
+    - ``arrival_fraction``: ``arrival_fraction`` (NaN without ``goal_dir`` and ``goal_offset``).
+
+    Defaults: ``sensing_radius = 3.5·d_u`` and ``link_distance = (1+√3)/2·d_u``, as in
+    ``FlockingParams``. Time-series metrics (split/merge events, arrival time, order
+    parameter) need more than one state and are left to the caller.
+    """
+    pos = _as_positions(positions)
+    du = _positive(d_u, "d_u")
+    sb = 3.5 * du if sensing_radius is None else sensing_radius
+    link = _default_link_distance(du) if link_distance is None else link_distance
+    counts = neighbors_at_du(pos, du, tolerance)
+    progress = math.nan
+    if start_positions is not None and goal_dir is not None:
+        progress = goal_progress(pos, start_positions, goal_dir)
+    arrived = math.nan
+    if goal_dir is not None and goal_offset is not None:
+        arrived = arrival_fraction(pos, goal_dir, goal_offset)
+    return {
+        "n_robots": len(pos),
+        "neighbors_at_du": counts.tolist(),
+        "neighbor_histogram": neighbor_histogram(counts).tolist(),
+        "mean_neighbors_at_du": float(counts.mean()) if len(pos) else math.nan,
+        "distance_matrix_error": distance_matrix_error(pos, sb, du),
+        "link_length_error": link_length_error(pos, du, link),
+        "n_components": n_components(pos, link),
+        "min_pair_distance": min_pair_distance(pos),
+        "min_obstacle_clearance": obstacle_clearance(pos, polygons),
+        "goal_progress": progress,
+        "arrival_fraction": arrived,
+    }
