@@ -1,0 +1,47 @@
+"""The ``swarm-env`` command: one entry point, one module per subcommand.
+
+Each subcommand lives in its own module with a ``main(argv) -> int`` and is imported only
+when called, so ``swarm-env run`` never imports torch. The CLI is the top of the stack: it
+is the one place in ``swarm_env`` that reaches up into ``baselines`` and ``training``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Sequence
+
+COMMANDS: dict[str, tuple[str, str]] = {
+    "run": ("baselines.experiments", "run the rule policy on one scenario and write figures"),
+    "reproduce": ("baselines.experiments", "rerun the paper's experiments (§5)"),
+    "bench": ("swarm_env.bench", "measure speed; --peers times VMAS and MPE2 too"),
+    "train": ("training.train", "train PPO with Stable-Baselines3"),
+    "evaluate": ("training.evaluate", "score policies on the paper's metrics"),
+}
+
+USAGE = "usage: swarm-env {" + ",".join(COMMANDS) + "} [options]   (swarm-env CMD --help)"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help"):
+        print(USAGE)
+        for name, (_, text) in COMMANDS.items():
+            print(f"  {name:<10} {text}")
+        return 0 if args else 2
+    if args[0] in ("-V", "--version"):
+        from swarm_env import __version__
+
+        print(f"swarm-env {__version__}")
+        return 0
+    name, rest = args[0], args[1:]
+    if name not in COMMANDS:
+        print(f"swarm-env: unknown command {name!r}\n{USAGE}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[name][0])
+    entry = getattr(module, f"{name}_main", None) or module.main
+    return int(entry(rest) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
