@@ -92,7 +92,9 @@ def bench_env_step(
 
 def worker(args: argparse.Namespace) -> int:
     """One measurement in this process; prints one JSON line."""
-    out = bench_env_step(args.n[0], args.scenarios[0], args.policies[0], args.target_s, args.repeats)
+    out = bench_env_step(
+        args.n[0], args.scenarios[0], args.policies[0], args.target_s, args.repeats
+    )
     print(json.dumps(out), flush=True)
     return 0
 
