@@ -28,24 +28,27 @@ from swarm_env.sensing import Neighbors
 TERMS = ("distance_matrix", "goal_progress", "obstacle_contact", "safety", "isolation")
 
 
-def triangle_pair_errors(positions: np.ndarray, neighbors: Neighbors, d_u: float) -> np.ndarray:
+def triangle_pair_errors(neighbors: Neighbors, d_u: float) -> np.ndarray:
     """(N, 3) squared errors (dist - d_u)² of the pairs (i,s1), (i,s2), (s1,s2) of T_i.
 
     As ``swarm_env.metrics.triangle_errors``: s1 is the nearest observed robot, s2 the
     observed robot (≠ s1) minimising dist(p_s1, p_s2) + dist(p_s2, p_i), the paper's rule
     for s2 (§4.1). Here s2 is sought among the K observed robots (what the robot sees).
-    NaN where a neighbour is missing.
+    NaN where a neighbour is missing. Needs ``neighbors.offsets`` (set by ``observe``).
     """
+    assert neighbors.offsets is not None, "call sensing.observe first"
     n, k = neighbors.index.shape
-    padded = np.concatenate([positions, np.full((1, 2), np.nan)])
-    seen = padded[neighbors.index]  # (N, K, 2), NaN in empty slots
-    legs = np.hypot(*np.moveaxis(seen - seen[:, :1], -1, 0))  # dist(p_s1, p_k)
+    rows = np.arange(n)
+    d_1 = np.where(neighbors.valid[:, 0], neighbors.distance[:, 0], np.nan)
+    if k < 2:
+        nan = np.full(n, np.nan)
+        return (np.stack([d_1, nan, nan], axis=1) - d_u) ** 2
+    rel = neighbors.offsets - neighbors.offsets[:, :1]  # p_k - p_s1
+    legs = np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2)  # dist(p_s1, p_k)
     cost = np.where(neighbors.valid, neighbors.distance + legs, np.inf)
     cost[:, 0] = np.inf
-    s2 = np.argmin(cost, axis=1) if k > 1 else np.zeros(n, dtype=np.intp)
-    rows = np.arange(n)
-    has_two = neighbors.valid[:, 1] if k > 1 else np.zeros(n, dtype=bool)
-    d_1 = np.where(neighbors.valid[:, 0], neighbors.distance[:, 0], np.nan)
+    s2 = np.argmin(cost, axis=1)
+    has_two = neighbors.valid[:, 1]
     d_2 = np.where(has_two, neighbors.distance[rows, s2], np.nan)
     d_12 = np.where(has_two, legs[rows, s2], np.nan)
     return (np.stack([d_1, d_2, d_12], axis=1) - d_u) ** 2
@@ -63,9 +66,7 @@ def reward_terms(
     w = params.reward_weights
     d_u = params.d_u
     cap = d_u * d_u
-    errors = np.minimum(
-        np.nan_to_num(triangle_pair_errors(positions, neighbors, d_u), nan=cap), cap
-    )
+    errors = np.minimum(np.nan_to_num(triangle_pair_errors(neighbors, d_u), nan=cap), cap)
     nearest = neighbors.distance[:, 0]
     return {
         "distance_matrix": -w.distance_matrix * errors.sum(axis=1) / cap,

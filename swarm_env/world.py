@@ -26,7 +26,7 @@ from swarm_env import rewards
 from swarm_env.obstacles import ObstacleField
 from swarm_env.params import FlockingParams
 from swarm_env.scenarios import sample_start_positions
-from swarm_env.sensing import Neighbors, observe, to_world
+from swarm_env.sensing import Neighbors, lidar_directions, observe, to_world
 
 
 @dataclass
@@ -57,6 +57,7 @@ class FlockingWorld:
         self.start_positions = self.positions.copy()
         self.frame_angles = np.zeros(self.n_robots)
         self._cos, self._sin = np.ones(self.n_robots), np.zeros(self.n_robots)
+        self._rays = lidar_directions(self.frame_angles, params.n_lidar_rays)
         self.contact_count = 0
         self.last_displacement = np.zeros((self.n_robots, 2))
         self.neighbors: Neighbors | None = None
@@ -101,18 +102,22 @@ class FlockingWorld:
         else:
             self.frame_angles = rng.uniform(0.0, 2 * np.pi, self.n_robots)
         self._cos, self._sin = np.cos(self.frame_angles), np.sin(self.frame_angles)
+        # Frames are fixed for the episode, so the lidar's ray directions are too.
+        self._rays = lidar_directions(self.frame_angles, self.params.n_lidar_rays)
         self.start_positions = self.positions.copy()
         self.contact_count = 0
         self.last_displacement = np.zeros((self.n_robots, 2))
-        obs, self.neighbors = observe(
-            self.positions, self.frame_angles, self.goal_dir, self.field, self.params
-        )
-        return obs
+        return self.observe()
 
     def observe(self) -> np.ndarray:
         """The current observations (N, obs_dim) float32."""
         obs, self.neighbors = observe(
-            self.positions, self.frame_angles, self.goal_dir, self.field, self.params
+            self.positions,
+            self.frame_angles,
+            self.goal_dir,
+            self.field,
+            self.params,
+            ray_directions=self._rays,
         )
         return obs
 

@@ -19,7 +19,7 @@ def random_rollout(env, seed: int, steps: int) -> list[np.ndarray]:
     out = []
     for _ in range(steps):
         acts = rng.uniform(-1, 1, (len(env.agents), 2))
-        env.step(dict(zip(env.agents, acts, strict=False)))
+        env.step(dict(zip(env.agents, acts)))
         out.append(env.unwrapped.positions)
     return out
 
@@ -54,7 +54,7 @@ def test_observation_space_is_the_same_object() -> None:
 def test_same_seed_same_200_step_rollout_exactly(kwargs: dict) -> None:
     a = random_rollout(flocking_v0.parallel_env(n_robots=60, max_cycles=300, **kwargs), 7, 200)
     b = random_rollout(flocking_v0.parallel_env(n_robots=60, max_cycles=300, **kwargs), 7, 200)
-    for pa, pb in zip(a, b, strict=False):
+    for pa, pb in zip(a, b):
         np.testing.assert_array_equal(pa, pb)
 
 
@@ -83,7 +83,7 @@ def test_no_robot_inside_an_obstacle_over_long_random_rollouts(scenario: str) ->
     # Push the swarm toward the obstacles: actions biased along the goal direction.
     for _ in range(400):
         acts = np.clip(rng.normal([0.8, 0.0], 0.6, (80, 2)), -1, 1)
-        env.step(dict(zip(env.agents, acts, strict=False)))
+        env.step(dict(zip(env.agents, acts)))
         assert not world.field.contains(world.positions).any(), world.t
     assert world.contact_count > 0  # the test did reach obstacles
 
