@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import resource
 import statistics
@@ -90,71 +91,431 @@ def bench_env_step(
     }
 
 
-def worker(args: argparse.Namespace) -> int:
-    """One measurement in this process; prints one JSON line."""
-    out = bench_env_step(
-        args.n[0], args.scenarios[0], args.policies[0], args.target_s, args.repeats
+def bench_split(n_robots: int, scenario: str, target_s: float, repeats: int) -> dict[str, Any]:
+    """Where a step's time goes: sensing, dynamics, reward, metrics, and the rest (the
+    PettingZoo adapter: dicts, validation, infos), each timed alone on one state."""
+    from swarm_env import flocking_v0, rewards
+
+    env = flocking_v0.parallel_env(n_robots=n_robots, scenario=scenario, max_cycles=10**9)
+    env.reset(seed=0)
+    world = env.unwrapped.world
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (n_robots, 2))
+    for _ in range(20):  # leave the start square's special spacing
+        env.step(dict(zip(env.agents, actions)))
+    disp = world.to_world(actions)
+
+    def dynamics() -> None:
+        world.field.update(world.t)
+        start, _ = world.field.push_out(world.positions, world.margin)
+        world.field.cut_motion(start, start + disp, world.margin)
+
+    contacts = np.zeros(n_robots, dtype=bool)
+    parts = {
+        "sensing": world.observe,
+        "dynamics": dynamics,
+        "reward": lambda: rewards.reward_terms(
+            world.positions, disp, contacts, world.neighbors, world.goal_dir, world.params
+        ),
+        "metrics": env.unwrapped.metrics,
+    }
+    out: dict[str, Any] = {"bench": "split", "scenario": scenario, "n_robots": n_robots}
+    for name, fn in parts.items():
+        out[f"{name}_ms"] = round(1e3 * timed(fn, target_s / 2, repeats)[0], 4)
+    bank = [dict(zip(env.agents, rng.uniform(-1, 1, (n_robots, 2)))) for _ in range(16)]
+    state = {"i": 0}
+
+    def step() -> None:
+        state["i"] += 1
+        env.step(bank[state["i"] % 16])
+
+    total = 1e3 * timed(step, target_s / 2, repeats)[0]
+    out["step_ms"] = round(total, 4)
+    inner = out["sensing_ms"] + out["dynamics_ms"] + out["reward_ms"]
+    out["adapter_ms"] = round(max(total - inner, 0.0), 4)
+    return out
+
+
+def bench_policy(n_robots: int, scenario: str, target_s: float, repeats: int) -> dict[str, Any]:
+    """The rule policy's own cost per step: ``act`` on one (N, obs_dim) batch."""
+    from baselines import LeeChongPolicy
+    from swarm_env import flocking_v0
+
+    env = flocking_v0.parallel_env(n_robots=n_robots, scenario=scenario, max_cycles=10**9)
+    obs, _ = env.reset(seed=0)
+    policy = LeeChongPolicy(env)
+    for _ in range(50):
+        obs = env.step(policy(obs))[0]
+    batch = np.stack(list(obs.values()))
+    per, times, _ = timed(lambda: policy.act(batch), target_s, repeats)
+    return {
+        "bench": "policy",
+        "scenario": scenario,
+        "n_robots": n_robots,
+        "ms_per_act": round(1e3 * per, 4),
+        "repeat_s": [round(t, 4) for t in times],
+    }
+
+
+def bench_vecenv(n_worlds: int, n_robots: int, target_s: float, repeats: int) -> dict[str, Any]:
+    """Collection throughput of the SB3 VecEnv with random actions."""
+    from training.vec_env import FlockingVecEnv
+
+    venv = FlockingVecEnv(
+        n_worlds=n_worlds, seed=0, n_robots=n_robots, scenario="fig7", max_cycles=200
     )
-    print(json.dumps(out), flush=True)
-    return 0
+    venv.reset()
+    rng = np.random.default_rng(0)
+    bank = [rng.uniform(-1, 1, (venv.num_envs, 2)).astype(np.float32) for _ in range(16)]
+    state = {"i": 0}
+
+    def step() -> None:
+        state["i"] += 1
+        venv.step(bank[state["i"] % 16])
+
+    per, times, _ = timed(step, target_s, repeats)
+    return {
+        "bench": "vecenv",
+        "scenario": "fig7",
+        "n_worlds": n_worlds,
+        "n_robots": n_robots,
+        "num_envs": venv.num_envs,
+        "ms_per_step": round(1e3 * per, 4),
+        "robot_steps_per_s": round(venv.num_envs / per, 1),
+        "repeat_s": [round(t, 4) for t in times],
+        "peak_rss_mb": round(peak_rss_mb(), 1),
+    }
 
 
-def run_in_subprocess(n: int, scenario: str, policy: str, args: argparse.Namespace) -> dict:
-    cmd = [
-        sys.executable, "-m", "swarm_env.bench", "--worker",
-        "--n", str(n), "--scenarios", scenario, "--policies", policy,
-        "--target-s", str(args.target_s), "--repeats", str(args.repeats),
-    ]  # fmt: skip
+def bench_ppo(n_robots: int, total_timesteps: int, repeats: int) -> dict[str, Any]:
+    """PPO ``learn()`` timesteps/s (SB3's count: one per robot per step), SB3 defaults, one
+    world of ``n_robots`` (= that many SB3 sub-envs), as the SuperSuit peer figure."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from training.vec_env import FlockingVecEnv
+
+    torch.set_num_threads(1)
+
+    def make() -> Any:
+        return FlockingVecEnv(n_worlds=1, seed=0, n_robots=n_robots, scenario="fig7", max_cycles=25)
+
+    PPO("MlpPolicy", make(), n_steps=64, seed=0, device="cpu").learn(64 * n_robots * 2)
+    walls, counts = [], []
+    for _ in range(repeats):
+        model = PPO("MlpPolicy", make(), seed=0, device="cpu", verbose=0)
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=total_timesteps)
+        walls.append(time.perf_counter() - t0)
+        counts.append(model.num_timesteps)
+    w = statistics.median(walls)
+    return {
+        "bench": "ppo",
+        "scenario": "fig7",
+        "n_robots": n_robots,
+        "max_cycles": 25,
+        "sb3_timesteps": counts[0],
+        "wall_s": [round(x, 3) for x in walls],
+        "timesteps_per_s": round(counts[0] / w, 1),
+        "torch_threads": 1,
+    }
+
+
+WORKERS: dict[str, Callable[..., dict[str, Any]]] = {
+    "env_step": bench_env_step,
+    "split": bench_split,
+    "policy": bench_policy,
+    "vecenv": bench_vecenv,
+    "ppo": bench_ppo,
+}
+
+
+def worker(spec: dict[str, Any]) -> dict[str, Any]:
+    """One measurement in this process (so its peak RSS is its own)."""
+    kind = spec.pop("kind")
+    return WORKERS[kind](**spec)
+
+
+def in_subprocess(spec: dict[str, Any], python: str | None = None) -> dict[str, Any]:
+    """Run ``worker(spec)`` (or a peer module) in a fresh interpreter; its JSON result."""
+    if spec.get("kind") == "peer":
+        cmd = [python or sys.executable, "-m", "swarm_env.peers", "--peer", spec["peer"]]
+        cmd += ["--n", str(spec["n"]), "--repeats", str(spec["repeats"])]
+        if "timesteps" in spec:
+            cmd += ["--timesteps", str(spec["timesteps"])]
+        else:
+            cmd += ["--target-s", str(spec["target_s"])]
+    else:
+        cmd = [sys.executable, "-m", "swarm_env.bench", "--worker", json.dumps(spec)]
     done = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if done.returncode != 0:
-        raise RuntimeError(f"bench worker failed ({' '.join(cmd)}):\n{done.stderr}")
+        tail = "\n".join(done.stderr.strip().splitlines()[-15:])
+        return {"bench": spec.get("kind"), "error": tail, "spec": spec}
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def print_table(rows: Sequence[dict[str, Any]]) -> None:
-    header = f"{'scenario':<9} {'policy':<7} {'N':>6} {'ms/step':>9} {'env-steps/s':>12} " \
-             f"{'robot-steps/s':>14} {'RSS MB':>7}"  # fmt: skip
-    print(header)
-    print("-" * len(header))
-    for r in rows:
-        print(
-            f"{r['scenario']:<9} {r['policy']:<7} {r['n_robots']:>6} {r['ms_per_step']:>9.3f} "
-            f"{r['env_steps_per_s']:>12,.1f} {r['robot_steps_per_s']:>14,.0f} "
-            f"{r['peak_rss_mb']:>7.0f}"
+# ---- report ---------------------------------------------------------------------------------
+def fmt_rate(x: float) -> str:
+    return f"{x:,.0f}" if x >= 100 else f"{x:,.2f}"
+
+
+def markdown_report(rows: list[dict[str, Any]], meta: dict[str, Any], command: str) -> str:
+    """The tables, as printed to the terminal and pasted into docs/performance.md."""
+    out = [
+        f"Command: `{command}`  ",
+        f"Machine: {meta['machine']}, {meta['cores']} cores, "
+        f"Python {meta['python']}, numpy {meta['numpy']}; medians of {meta['repeats']} "
+        f"repeats of ~{meta['target_s']} s after a warm-up.",
+        "",
+    ]
+    steps = [r for r in rows if r.get("bench") == "env_step"]
+    if steps:
+        out += [
+            "### `step()` throughput (PettingZoo API, one env)",
+            "",
+            "| scenario | actions | N | ms/step | env-steps/s | robot-steps/s | "
+            "µs per robot-step | peak RSS (MB) |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for r in steps:
+            out.append(
+                f"| {r['scenario']} | {r['policy']} | {r['n_robots']:,} | {r['ms_per_step']:.3f} "
+                f"| {fmt_rate(r['env_steps_per_s'])} | {fmt_rate(r['robot_steps_per_s'])} | "
+                f"{1e3 * r['ms_per_step'] / r['n_robots']:.2f} | {r['peak_rss_mb']:.0f} |"
+            )
+        out.append("")
+    splits = [r for r in rows if r.get("bench") == "split"]
+    if splits:
+        out += [
+            "### Where a step's time goes (ms; random actions)",
+            "",
+            "| scenario | N | sensing | dynamics | reward | adapter (dicts, checks, infos) "
+            "| step total | metrics() (not in step) |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for r in splits:
+            out.append(
+                f"| {r['scenario']} | {r['n_robots']:,} | {r['sensing_ms']:.3f} | "
+                f"{r['dynamics_ms']:.3f} | {r['reward_ms']:.3f} | {r['adapter_ms']:.3f} | "
+                f"{r['step_ms']:.3f} | {r['metrics_ms']:.3f} |"
+            )
+        out.append("")
+    pol = [r for r in rows if r.get("bench") == "policy"]
+    if pol:
+        out += [
+            "### The rule policy's own cost (`LeeChongPolicy.act` on one batch)",
+            "",
+            "| scenario | N | ms per act |",
+            "|---|---|---|",
+        ]
+        out += [f"| {r['scenario']} | {r['n_robots']:,} | {r['ms_per_act']:.3f} |" for r in pol]
+        out.append("")
+    vec = [r for r in rows if r.get("bench") == "vecenv"]
+    if vec:
+        out += [
+            "### SB3 VecEnv collection (random actions, fig7)",
+            "",
+            "| worlds | robots each | SB3 envs | ms/step | robot-steps/s |",
+            "|---|---|---|---|---|",
+        ]
+        out += [
+            f"| {r['n_worlds']} | {r['n_robots']} | {r['num_envs']} | {r['ms_per_step']:.3f} "
+            f"| {fmt_rate(r['robot_steps_per_s'])} |"
+            for r in vec
+        ]
+        out.append("")
+    ppo = [r for r in rows if r.get("bench") in ("ppo", "peer_ppo")]
+    if ppo:
+        out += [
+            "### PPO `learn()` (SB3 defaults: n_steps 2048 per sub-env, batch 64, 10 epochs;"
+            " 1 torch thread)",
+            "",
+            "| what | N | timesteps | wall (s) | timesteps/s |",
+            "|---|---|---|---|---|",
+        ]
+        for r in ppo:
+            name = "swarm_env FlockingVecEnv" if r["bench"] == "ppo" else r.get("what", "peer")
+            out.append(
+                f"| {name} | {r['n_robots']} | {r['sb3_timesteps']:,} | "
+                f"{statistics.median(r['wall_s']):.1f} | {fmt_rate(r['timesteps_per_s'])} |"
+            )
+        out.append("")
+    peers = [r for r in rows if r.get("bench") == "peer" and "env_steps_per_s" in r]
+    if peers:
+        out += [
+            "### Peers, same run (random actions, one env)",
+            "",
+            "| peer | N | ms/step | env-steps/s | robot-steps/s |",
+            "|---|---|---|---|---|",
+        ]
+        out += [
+            f"| {r['peer']} {r.get('version', '')} | {r['n_robots']} | {r['ms_per_step']:.2f} "
+            f"| {fmt_rate(r['env_steps_per_s'])} | {fmt_rate(r['robot_steps_per_s'])} |"
+            for r in peers
+        ]
+        out.append("")
+        out += ratio_lines(rows)
+    errors = [r for r in rows if "error" in r or "skipped" in r]
+    for r in errors:
+        out.append(f"- not measured: {r.get('spec', r)}: {r.get('error', r.get('skipped'))}")
+    return "\n".join(out) + "\n"
+
+
+def ratio_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """The speed goals as ratios of figures measured in this one run."""
+
+    def find(**kw: Any) -> dict[str, Any] | None:
+        for r in rows:
+            if all(r.get(k) == v for k, v in kw.items()) and "error" not in r:
+                return r
+        return None
+
+    lines = ["### Ratios (this run)", ""]
+    ours = find(bench="env_step", scenario="fig7", policy="rules", n_robots=100)
+    for peer in ("vmas_flocking", "mpe2_simple_spread"):
+        other = find(bench="peer", peer=peer, n_robots=100)
+        if ours and other and "env_steps_per_s" in other:
+            ratio = ours["env_steps_per_s"] / other["env_steps_per_s"]
+            lines.append(
+                f"- fig7, 100 robots, rule policy in the loop vs {peer} at 100 agents: "
+                f"**{ratio:,.0f}×** env-steps/s"
+            )
+    a = find(bench="ppo")
+    b = find(bench="peer_ppo")
+    if a and b:
+        lines.append(
+            f"- PPO learn(): **{a['timesteps_per_s'] / b['timesteps_per_s']:.2f}×** "
+            "SuperSuit + MPE2 at the same robot count and hyper-parameters"
         )
+    return [*lines, ""]
+
+
+def plot_scaling(rows: list[dict[str, Any]], path: Path) -> Path:
+    """Cost per robot-step against N (log-log)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    steps = [r for r in rows if r.get("bench") == "env_step"]
+    for scen in sorted({r["scenario"] for r in steps}):
+        for pol in sorted({r["policy"] for r in steps}):
+            sel = sorted(
+                (r for r in steps if r["scenario"] == scen and r["policy"] == pol),
+                key=lambda r: r["n_robots"],
+            )
+            if sel:
+                ns = [r["n_robots"] for r in sel]
+                us = [1e3 * r["ms_per_step"] / r["n_robots"] for r in sel]
+                ax.plot(ns, us, marker="o", label=f"{scen}, {pol}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("robots N")
+    ax.set_ylabel("µs per robot-step")
+    ax.set_title("swarm_env: cost per robot-step vs N")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="swarm-env bench", description=__doc__)
     p.add_argument("--n", type=int, nargs="+", default=[10, 100, 1000, 10000])
     p.add_argument("--scenarios", nargs="+", default=["open", "fig7"])
-    p.add_argument("--policies", nargs="+", default=["random", "rules"])
+    p.add_argument(
+        "--policies", nargs="+", default=["random", "rules"], choices=["random", "rules"]
+    )
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--target-s", type=float, default=1.0)
-    p.add_argument("--out", type=Path, default=Path("bench.json"), help="JSON lines output")
-    p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument(
+        "--worlds",
+        type=int,
+        nargs="*",
+        default=[1, 4, 16],
+        help="VecEnv world counts (20 robots each); none to skip",
+    )
+    p.add_argument("--ppo-timesteps", type=int, default=20000, help="0 skips PPO")
+    p.add_argument("--peers", action="store_true", help="time VMAS and MPE2 in this run too")
+    p.add_argument(
+        "--peers-python",
+        default=None,
+        help="interpreter with vmas and mpe2 installed (default: this one)",
+    )
+    p.add_argument("--peer-n", type=int, nargs="+", default=[10, 100])
+    p.add_argument("--out", type=Path, default=Path("bench"), help="folder for JSON/md/plot")
+    p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.worker:
-        return worker(args)
+        print(json.dumps(worker(json.loads(args.worker))), flush=True)
+        return 0
+    from tqdm import tqdm
+
+    t, r = args.target_s, args.repeats
+    specs: list[dict[str, Any]] = []
+    for scen in args.scenarios:
+        for pol in args.policies:
+            specs += [
+                dict(kind="env_step", n_robots=n, scenario=scen, policy=pol, target_s=t, repeats=r)
+                for n in args.n
+            ]
+        specs += [
+            dict(kind="split", n_robots=n, scenario=scen, target_s=t, repeats=r) for n in args.n
+        ]
+        if "rules" in args.policies:
+            specs += [
+                dict(kind="policy", n_robots=n, scenario=scen, target_s=t, repeats=r)
+                for n in args.n
+            ]
+    specs += [
+        dict(kind="vecenv", n_worlds=w, n_robots=20, target_s=t, repeats=r) for w in args.worlds
+    ]
+    if args.ppo_timesteps:
+        specs.append(dict(kind="ppo", n_robots=10, total_timesteps=args.ppo_timesteps, repeats=r))
+    if args.peers:
+        for peer in ("vmas_flocking", "mpe2_simple_spread"):
+            specs += [
+                dict(kind="peer", peer=peer, n=n, target_s=max(t, 1.5), repeats=r)
+                for n in args.peer_n
+            ]
+        if args.ppo_timesteps:
+            specs.append(
+                dict(
+                    kind="peer",
+                    peer="sb3_supersuit_mpe2",
+                    n=10,
+                    timesteps=args.ppo_timesteps,
+                    repeats=r,
+                )
+            )
     meta = {
         "bench": "meta",
         "python": platform.python_version(),
         "numpy": np.__version__,
         "machine": platform.processor() or platform.machine(),
-        "cores": __import__("os").cpu_count(),
+        "cores": os.cpu_count(),
+        "repeats": r,
+        "target_s": t,
     }
-    rows = []
-    with open(args.out, "w") as f:
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict[str, Any]] = []
+    with open(args.out / "bench.jsonl", "w") as f:
         f.write(json.dumps(meta) + "\n")
-        for scenario in args.scenarios:
-            for policy in args.policies:
-                for n in args.n:
-                    row = run_in_subprocess(n, scenario, policy, args)
-                    rows.append(row)
-                    f.write(json.dumps(row) + "\n")
-                    print(json.dumps(row), file=sys.stderr, flush=True)
-    print_table(rows)
-    print(f"\nwrote {args.out}")
+        for spec in tqdm(specs, desc="bench", unit="config"):
+            row = in_subprocess(dict(spec), args.peers_python)
+            rows.append(row)
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+    command = "swarm-env bench " + " ".join(argv if argv is not None else sys.argv[2:])
+    report = markdown_report(rows, meta, command.strip())
+    (args.out / "bench.md").write_text(report)
+    plot_scaling(rows, args.out / "scaling.png")
+    print(report)
+    print(f"wrote {args.out}/bench.jsonl, bench.md, scaling.png")
     return 0
 
 

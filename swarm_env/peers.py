@@ -1,0 +1,167 @@
+"""Timing of the peer simulators, VMAS flocking and MPE2 simple_spread, for ``bench --peers``.
+
+Run as ``python -m swarm_env.peers --n 100`` with an interpreter that has ``vmas`` (and
+torch) and ``mpe2`` installed; it prints one JSON line per measurement. The method is the
+one of the project's peer scripts (shared/peers/): a warm-up, then repeats of about
+``--target-s`` seconds each, the median; random joint actions sampled before timing into a
+bank of 16, so the timed loop holds only ``step()``. VMAS runs one env on the CPU with its
+default flocking scenario (5 obstacles, 12 lidar rays); MPE2 runs continuous actions with
+``max_cycles`` large enough that no episode ends while timing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from importlib.metadata import version
+from typing import Any
+
+from swarm_env.bench import peak_rss_mb, timed
+
+
+def bench_vmas_flocking(n: int, target_s: float, repeats: int, seed: int = 0) -> dict[str, Any]:
+    import torch
+    import vmas
+
+    torch.manual_seed(seed)
+    env = vmas.make_env(
+        scenario="flocking",
+        num_envs=1,
+        device="cpu",
+        continuous_actions=True,
+        max_steps=None,
+        seed=seed,
+        n_agents=n,
+    )
+    env.reset()
+    bank = [[env.get_random_action(a) for a in env.agents] for _ in range(16)]
+    state = {"i": 0}
+
+    def step() -> None:
+        state["i"] += 1
+        env.step(bank[state["i"] % 16])
+
+    per, times, calls = timed(step, target_s, repeats, warm_s=0.5)
+    return {
+        "bench": "peer",
+        "peer": "vmas_flocking",
+        "version": version("vmas"),
+        "torch": torch.__version__,
+        "n_robots": n,
+        "steps_per_repeat": calls,
+        "repeat_s": [round(t, 4) for t in times],
+        "ms_per_step": round(1e3 * per, 4),
+        "env_steps_per_s": round(1.0 / per, 3),
+        "robot_steps_per_s": round(n / per, 1),
+        "peak_rss_mb": round(peak_rss_mb(), 1),
+    }
+
+
+def bench_mpe2_spread(n: int, target_s: float, repeats: int, seed: int = 0) -> dict[str, Any]:
+    from mpe2 import simple_spread_v3
+
+    env = simple_spread_v3.parallel_env(N=n, continuous_actions=True, max_cycles=10**9)
+    env.reset(seed=seed)
+    agents = list(env.agents)
+    for k, a in enumerate(agents):
+        env.action_space(a).seed(seed + k)
+    bank = [{a: env.action_space(a).sample() for a in agents} for _ in range(16)]
+    state = {"i": 0}
+
+    def step() -> None:
+        state["i"] += 1
+        env.step(bank[state["i"] % 16])
+
+    per, times, calls = timed(step, target_s, repeats, warm_s=0.5)
+    return {
+        "bench": "peer",
+        "peer": "mpe2_simple_spread",
+        "version": version("mpe2"),
+        "n_robots": n,
+        "steps_per_repeat": calls,
+        "repeat_s": [round(t, 4) for t in times],
+        "ms_per_step": round(1e3 * per, 4),
+        "env_steps_per_s": round(1.0 / per, 3),
+        "robot_steps_per_s": round(n / per, 1),
+        "peak_rss_mb": round(peak_rss_mb(), 1),
+    }
+
+
+def bench_sb3_supersuit_mpe2(n: int, timesteps: int, repeats: int, seed: int = 0) -> dict[str, Any]:
+    """PPO ``learn()`` through SuperSuit on MPE2 simple_spread (the PettingZoo tutorial
+    route), SB3 defaults, one torch thread, as ``bench --ppo`` times ours. SuperSuit's
+    ``ConcatVecEnv`` has no ``seed``, so PPO(seed=...) fails; like the project's peer script
+    we patch the wrapper's ``seed`` to reset with the seed."""
+    import statistics
+    import time
+
+    import supersuit as ss
+    import torch
+    from mpe2 import simple_spread_v3
+    from stable_baselines3 import PPO
+    from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
+
+    torch.set_num_threads(1)
+
+    def patched_seed(self: Any, seed: int | None = None) -> list[int | None]:
+        if seed is not None:
+            self.venv.reset(seed=seed)
+        return [seed] * self.num_envs
+
+    SB3VecEnvWrapper.seed = patched_seed
+
+    def make() -> Any:
+        env = simple_spread_v3.parallel_env(N=n, continuous_actions=True, max_cycles=25)
+        env = ss.pettingzoo_env_to_vec_env_v1(env)
+        return ss.concat_vec_envs_v1(env, 1, num_cpus=0, base_class="stable_baselines3")
+
+    PPO("MlpPolicy", make(), n_steps=64, seed=seed, device="cpu").learn(64 * n * 2)
+    walls, counts = [], []
+    for _ in range(repeats):
+        model = PPO("MlpPolicy", make(), seed=seed, device="cpu", verbose=0)
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=timesteps)
+        walls.append(time.perf_counter() - t0)
+        counts.append(model.num_timesteps)
+    w = statistics.median(walls)
+    return {
+        "bench": "peer_ppo",
+        "what": "SuperSuit + MPE2 simple_spread",
+        "n_robots": n,
+        "sb3_timesteps": counts[0],
+        "wall_s": [round(x, 3) for x in walls],
+        "timesteps_per_s": round(counts[0] / w, 1),
+        "torch_threads": 1,
+    }
+
+
+PEERS = {
+    "vmas_flocking": bench_vmas_flocking,
+    "mpe2_simple_spread": bench_mpe2_spread,
+    "sb3_supersuit_mpe2": bench_sb3_supersuit_mpe2,
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m swarm_env.peers", description=__doc__)
+    p.add_argument("--peer", choices=sorted(PEERS), required=True)
+    p.add_argument("--n", type=int, required=True)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--target-s", type=float, default=1.5)
+    p.add_argument("--timesteps", type=int, default=20000, help="PPO peer only")
+    args = p.parse_args(argv)
+    try:
+        if args.peer == "sb3_supersuit_mpe2":
+            out = bench_sb3_supersuit_mpe2(args.n, args.timesteps, args.repeats)
+        else:
+            out = PEERS[args.peer](args.n, args.target_s, args.repeats)
+    except ImportError as e:
+        out = {"bench": "peer", "peer": args.peer, "n_robots": args.n, "skipped": str(e)}
+    print(json.dumps(out), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
