@@ -424,8 +424,9 @@ def reproduce_main(argv: Sequence[str] | None = None) -> int:
         ]
     records: dict[str, list[EpisodeRecord]] = {}
     frames_of: dict[str, list[np.ndarray]] = {}
-    for name, kw, seed in tqdm(jobs, desc="paper experiments", unit="episode",
-                               disable=args.no_progress):  # fmt: skip
+    for name, kw, seed in tqdm(
+        jobs, desc="paper experiments", unit="episode", disable=args.no_progress
+    ):
         want_frames = seed == seeds[0] and name in ("fig7-n100", "fig9-n100", "sb2", "sb100")
         rec, frames = run_episode(
             {**kw, "max_cycles": steps}, seed, frame_every=10 if want_frames else 0
@@ -450,27 +451,41 @@ def reproduce_main(argv: Sequence[str] | None = None) -> int:
     )
     figures["fig7-swarms"] = plot_series(
         [first["fig7-n80"], first["fig7-n100"], first["fig7-n120"]],
-        "n_components", "number of swarms", figdir / "fig7_swarms.png",
-        "Fig. 7: number of swarms over time", labels=["N = 80", "N = 100", "N = 120"],
-    )  # fmt: skip
+        "n_components",
+        "number of swarms",
+        figdir / "fig7_swarms.png",
+        "Fig. 7: number of swarms over time",
+        labels=["N = 80", "N = 100", "N = 120"],
+    )
     figures["fig9"] = plot_neighbor_counts(
-        [first["fig9-n100"]], figdir / "fig9_neighbors.png",
+        [first["fig9-n100"]],
+        figdir / "fig9_neighbors.png",
         f"Fig. 9: moving obstacle, N = 100 (seed {seeds[0]})",
-    )  # fmt: skip
+    )
     figures["fig9-swarms"] = plot_series(
-        [first["fig9-n100"]], "n_components", "number of swarms", figdir / "fig9_swarms.png",
-        "Fig. 9: number of swarms over time", labels=["N = 100"],
-    )  # fmt: skip
+        [first["fig9-n100"]],
+        "n_components",
+        "number of swarms",
+        figdir / "fig9_swarms.png",
+        "Fig. 9: number of swarms over time",
+        labels=["N = 100"],
+    )
     sb_names = ["sb2", "sb3.5", "sb6", "sb100"]
     sb_labels = ["SB = 2 d_u", "SB = 3.5 d_u", "SB = 6 d_u", "SB = 100 d_u"]
     figures["fig11"] = plot_neighbor_counts(
-        [first[n] for n in sb_names], figdir / "fig11_neighbors_by_sb.png",
-        f"Fig. 11: neighbours at d_u by sensing boundary (seed {seeds[0]})", labels=sb_labels,
-    )  # fmt: skip
+        [first[n] for n in sb_names],
+        figdir / "fig11_neighbors_by_sb.png",
+        f"Fig. 11: neighbours at d_u by sensing boundary (seed {seeds[0]})",
+        labels=sb_labels,
+    )
     figures["fig10-swarms"] = plot_series(
-        [first[n] for n in sb_names], "n_components", "number of swarms",
-        figdir / "fig10_swarms_by_sb.png", "Fig. 10: number of swarms by SB", labels=sb_labels,
-    )  # fmt: skip
+        [first[n] for n in sb_names],
+        "n_components",
+        "number of swarms",
+        figdir / "fig10_swarms_by_sb.png",
+        "Fig. 10: number of swarms by SB",
+        labels=sb_labels,
+    )
 
     table = reproduction_table(records, seeds)
     summaries = {name: [to_jsonable(r.summary()) for r in recs] for name, recs in records.items()}
