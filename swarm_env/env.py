@@ -119,8 +119,6 @@ class FlockingEnv(ParallelEnv):
         self.state_space = spaces.Box(-np.inf, np.inf, (self.world.state_size,), np.float32)
 
         self._np_random: np.random.Generator | None = None
-        self._np_random_seed: int | None = None
-        self._last_obs: np.ndarray | None = None
         self._viewer: Any = None
         self._needs_reset = True
 
@@ -143,7 +141,6 @@ class FlockingEnv(ParallelEnv):
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
         if seed is not None or self._np_random is None:
             self._np_random = np.random.default_rng(seed)
-            self._np_random_seed = seed
         options = dict(options or {})
         positions = options.pop("positions", None)
         if options:
@@ -155,7 +152,6 @@ class FlockingEnv(ParallelEnv):
             )
         obs = self.world.reset(self._np_random, positions)
         self.agents = list(self.possible_agents)
-        self._last_obs = obs
         self._needs_reset = False
         if self.render_mode == "human":
             self.render()
@@ -181,7 +177,6 @@ class FlockingEnv(ParallelEnv):
         terminations = dict.fromkeys(agents, False)
         truncations = dict.fromkeys(agents, truncated)
         infos = self._infos(result.terms, result.contacts)
-        self._last_obs = result.observations
         if truncated:
             self.agents = []
             self._needs_reset = True
