@@ -1,0 +1,11 @@
+"""Training recipes for swarm_env with Stable-Baselines3 (the ``train`` extra).
+
+Modules (import them directly; this package imports nothing heavy on its own):
+
+- ``training.vec_env``: ``FlockingVecEnv``, a native SB3 ``VecEnv`` with parameter sharing.
+- ``training.supersuit_route``: the PettingZoo tutorial route through SuperSuit, fixed.
+- ``training.config``: ``TrainConfig``, loaded from TOML and flags, validated.
+- ``training.train``: ``main(argv)``, PPO on ``FlockingVecEnv`` (``swarm-env train``).
+
+``import swarm_env`` never imports torch or SB3; only these modules do.
+"""
