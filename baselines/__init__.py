@@ -1,0 +1,9 @@
+"""Reference policies for ``swarm_env``: the paper's rule controller (``LeeChongPolicy``).
+
+Policies here act from the environment's observations alone, exactly as a learned policy
+does, so they can be scored by the same evaluation harness.
+"""
+
+from baselines.lee_chong import BEHAVIORS, ControllerChoices, LeeChongPolicy
+
+__all__ = ["BEHAVIORS", "ControllerChoices", "LeeChongPolicy"]
