@@ -290,7 +290,12 @@ class FlockingEnv(ParallelEnv):
         from swarm_env.render import RenderSpec, world_bounds
 
         w = self.world
-        bounds = w.scenario.bounds or world_bounds(w.positions, w.field.polygons)
+        bounds = w.scenario.bounds
+        if bounds is None or not self._inside(w.positions, bounds):
+            # Robots that left the scenario's drawing area (past the goal line, say) are
+            # still shown: the view grows to hold them and the scenario's area.
+            corners = [] if bounds is None else [np.array(bounds).reshape(2, 2).T]
+            bounds = world_bounds(w.positions, [*w.field.polygons, *corners])
         if caption is None:
             caption = f"{w.scenario.name}   t = {w.t * self.params.dt:.1f} s"
         return RenderSpec(
@@ -304,6 +309,12 @@ class FlockingEnv(ParallelEnv):
             colors=colors,
             caption=caption,
         )
+
+    @staticmethod
+    def _inside(points: np.ndarray, bounds: tuple[float, float, float, float]) -> bool:
+        x0, x1, y0, y1 = bounds
+        x, y = points[:, 0], points[:, 1]
+        return bool(np.all((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)))
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:

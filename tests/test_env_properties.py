@@ -281,3 +281,14 @@ def test_distance_matrix_reward_agrees_with_the_metric_and_is_zero_on_a_lattice(
     errors = metrics.triangle_errors(jittered, env.unwrapped.params.sensing_radius)
     assert errors.max() < 1.0 and errors.max() > 1e-3
     np.testing.assert_allclose(reward, errors, rtol=1e-9)
+
+
+def test_render_view_grows_to_show_robots_that_left_the_scenario_area() -> None:
+    env = flocking_v0.parallel_env(n_robots=3, scenario="fig7", render_mode="rgb_array")
+    x0, x1, y0, y1 = env.unwrapped.params.scenario.bounds
+    far = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, y1 + 50.0]])
+    env.reset(options={"positions": far})
+    bx0, bx1, by0, by1 = env.unwrapped.render_spec().bounds
+    assert by1 >= y1 + 50 and by0 <= y0 and bx0 <= x0 and bx1 >= x1
+    env.reset(options={"positions": np.vstack([far[:2], [0.0, 2.0]])})
+    assert env.unwrapped.render_spec().bounds == (x0, x1, y0, y1)
