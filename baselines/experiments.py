@@ -672,6 +672,9 @@ def reproduction_markdown(
         "",
         md_table(rows),
         "",
+        "Why the claims marked **no** fail, and what else the runs show: "
+        "[reproduction_notes.md](reproduction_notes.md) (written by hand from these runs).",
+        "",
         "## Figures",
         "",
         f"Fig. 7, N = 100 (seed {seeds[0]}), six moments of the episode (robots coloured by "
