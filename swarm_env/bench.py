@@ -187,6 +187,28 @@ def bench_vecenv(n_worlds: int, n_robots: int, target_s: float, repeats: int) ->
     }
 
 
+def rollout_timer() -> Any:
+    """An SB3 callback adding up the time spent collecting rollouts (env + policy forward)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class RolloutTimer(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.seconds = 0.0
+            self._t0 = 0.0
+
+        def _on_rollout_start(self) -> None:
+            self._t0 = time.perf_counter()
+
+        def _on_rollout_end(self) -> None:
+            self.seconds += time.perf_counter() - self._t0
+
+        def _on_step(self) -> bool:
+            return True
+
+    return RolloutTimer()
+
+
 def bench_ppo(n_robots: int, total_timesteps: int, repeats: int) -> dict[str, Any]:
     """PPO ``learn()`` timesteps/s (SB3's count: one per robot per step), SB3 defaults, one
     world of ``n_robots`` (= that many SB3 sub-envs), as the SuperSuit peer figure."""
@@ -201,12 +223,14 @@ def bench_ppo(n_robots: int, total_timesteps: int, repeats: int) -> dict[str, An
         return FlockingVecEnv(n_worlds=1, seed=0, n_robots=n_robots, scenario="fig7", max_cycles=25)
 
     PPO("MlpPolicy", make(), n_steps=64, seed=0, device="cpu").learn(64 * n_robots * 2)
-    walls, counts = [], []
+    walls, rollouts, counts = [], [], []
     for _ in range(repeats):
         model = PPO("MlpPolicy", make(), seed=0, device="cpu", verbose=0)
+        timer = rollout_timer()
         t0 = time.perf_counter()
-        model.learn(total_timesteps=total_timesteps)
+        model.learn(total_timesteps=total_timesteps, callback=timer)
         walls.append(time.perf_counter() - t0)
+        rollouts.append(timer.seconds)
         counts.append(model.num_timesteps)
     w = statistics.median(walls)
     return {
@@ -217,6 +241,8 @@ def bench_ppo(n_robots: int, total_timesteps: int, repeats: int) -> dict[str, An
         "sb3_timesteps": counts[0],
         "wall_s": [round(x, 3) for x in walls],
         "timesteps_per_s": round(counts[0] / w, 1),
+        "rollout_s": [round(x, 3) for x in rollouts],
+        "rollout_timesteps_per_s": round(counts[0] / statistics.median(rollouts), 1),
         "torch_threads": 1,
     }
 
@@ -337,7 +363,8 @@ def markdown_report(rows: list[dict[str, Any]], meta: dict[str, Any], command: s
             name = "swarm_env FlockingVecEnv" if r["bench"] == "ppo" else r.get("what", "peer")
             out.append(
                 f"| {name} | {r['n_robots']} | {r['sb3_timesteps']:,} | "
-                f"{statistics.median(r['wall_s']):.1f} | {fmt_rate(r['timesteps_per_s'])} |"
+                f"{statistics.median(r['wall_s']):.1f} | {fmt_rate(r['timesteps_per_s'])} | "
+                f"{fmt_rate(r['rollout_timesteps_per_s'])} |"
             )
         out.append("")
     peers = [r for r in rows if r.get("bench") == "peer" and "env_steps_per_s" in r]
@@ -385,7 +412,8 @@ def ratio_lines(rows: list[dict[str, Any]]) -> list[str]:
     if a and b:
         lines.append(
             f"- PPO learn(): **{a['timesteps_per_s'] / b['timesteps_per_s']:.2f}×** "
-            "SuperSuit + MPE2 at the same robot count and hyper-parameters"
+            "SuperSuit + MPE2 at the same robot count and hyper-parameters (rollout "
+            f"collection alone: {a['rollout_timesteps_per_s'] / b['rollout_timesteps_per_s']:.2f}×)"
         )
     return [*lines, ""]
 

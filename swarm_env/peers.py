@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from importlib.metadata import version
 from typing import Any
 
-from swarm_env.bench import peak_rss_mb, timed
+from swarm_env.bench import peak_rss_mb, rollout_timer, timed
 
 
 def bench_vmas_flocking(n: int, target_s: float, repeats: int, seed: int = 0) -> dict[str, Any]:
@@ -118,12 +118,14 @@ def bench_sb3_supersuit_mpe2(n: int, timesteps: int, repeats: int, seed: int = 0
         return ss.concat_vec_envs_v1(env, 1, num_cpus=0, base_class="stable_baselines3")
 
     PPO("MlpPolicy", make(), n_steps=64, seed=seed, device="cpu").learn(64 * n * 2)
-    walls, counts = [], []
+    walls, rollouts, counts = [], [], []
     for _ in range(repeats):
         model = PPO("MlpPolicy", make(), seed=seed, device="cpu", verbose=0)
+        timer = rollout_timer()
         t0 = time.perf_counter()
-        model.learn(total_timesteps=timesteps)
+        model.learn(total_timesteps=timesteps, callback=timer)
         walls.append(time.perf_counter() - t0)
+        rollouts.append(timer.seconds)
         counts.append(model.num_timesteps)
     w = statistics.median(walls)
     return {
@@ -133,6 +135,8 @@ def bench_sb3_supersuit_mpe2(n: int, timesteps: int, repeats: int, seed: int = 0
         "sb3_timesteps": counts[0],
         "wall_s": [round(x, 3) for x in walls],
         "timesteps_per_s": round(counts[0] / w, 1),
+        "rollout_s": [round(x, 3) for x in rollouts],
+        "rollout_timesteps_per_s": round(counts[0] / statistics.median(rollouts), 1),
         "torch_threads": 1,
     }
 
