@@ -315,7 +315,7 @@ def markdown_report(rows: list[dict[str, Any]], meta: dict[str, Any], command: s
         out += [
             "### Where a step's time goes (ms; random actions)",
             "",
-            "| scenario | N | sensing | dynamics | reward | adapter (dicts, checks, infos) "
+            "| scenario | N | sensing | dynamics | reward | rest: adapter, dicts, infos "
             "| step total | metrics() (not in step) |",
             "|---|---|---|---|---|---|---|---|",
         ]
@@ -356,8 +356,8 @@ def markdown_report(rows: list[dict[str, Any]], meta: dict[str, Any], command: s
             "### PPO `learn()` (SB3 defaults: n_steps 2048 per sub-env, batch 64, 10 epochs;"
             " 1 torch thread)",
             "",
-            "| what | N | timesteps | wall (s) | timesteps/s |",
-            "|---|---|---|---|---|",
+            "| what | N | timesteps | wall (s) | timesteps/s | rollout only: timesteps/s |",
+            "|---|---|---|---|---|---|",
         ]
         for r in ppo:
             name = "swarm_env FlockingVecEnv" if r["bench"] == "ppo" else r.get("what", "peer")
