@@ -209,11 +209,30 @@ def rollout_timer() -> Any:
     return RolloutTimer()
 
 
+def time_ppo_learn(
+    make_env: Callable[[], Any], n_envs: int, total_timesteps: int, repeats: int, seed: int
+) -> tuple[list[float], list[float], list[int]]:
+    """Wall and rollout seconds, and SB3's timestep counts, of ``repeats`` fresh PPO
+    ``learn()`` runs with SB3's defaults (after a short warm-up run)."""
+    from stable_baselines3 import PPO
+
+    PPO("MlpPolicy", make_env(), n_steps=64, seed=seed, device="cpu").learn(64 * n_envs * 2)
+    walls, rollouts, counts = [], [], []
+    for _ in range(repeats):
+        model = PPO("MlpPolicy", make_env(), seed=seed, device="cpu", verbose=0)
+        timer = rollout_timer()
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=total_timesteps, callback=timer)
+        walls.append(time.perf_counter() - t0)
+        rollouts.append(timer.seconds)
+        counts.append(model.num_timesteps)
+    return walls, rollouts, counts
+
+
 def bench_ppo(n_robots: int, total_timesteps: int, repeats: int) -> dict[str, Any]:
     """PPO ``learn()`` timesteps/s (SB3's count: one per robot per step), SB3 defaults, one
     world of ``n_robots`` (= that many SB3 sub-envs), as the SuperSuit peer figure."""
     import torch
-    from stable_baselines3 import PPO
 
     from training.vec_env import FlockingVecEnv
 
@@ -222,16 +241,7 @@ def bench_ppo(n_robots: int, total_timesteps: int, repeats: int) -> dict[str, An
     def make() -> Any:
         return FlockingVecEnv(n_worlds=1, seed=0, n_robots=n_robots, scenario="fig7", max_cycles=25)
 
-    PPO("MlpPolicy", make(), n_steps=64, seed=0, device="cpu").learn(64 * n_robots * 2)
-    walls, rollouts, counts = [], [], []
-    for _ in range(repeats):
-        model = PPO("MlpPolicy", make(), seed=0, device="cpu", verbose=0)
-        timer = rollout_timer()
-        t0 = time.perf_counter()
-        model.learn(total_timesteps=total_timesteps, callback=timer)
-        walls.append(time.perf_counter() - t0)
-        rollouts.append(timer.seconds)
-        counts.append(model.num_timesteps)
+    walls, rollouts, counts = time_ppo_learn(make, n_robots, total_timesteps, repeats, seed=0)
     w = statistics.median(walls)
     return {
         "bench": "ppo",

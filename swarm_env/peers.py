@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from importlib.metadata import version
 from typing import Any
 
-from swarm_env.bench import peak_rss_mb, rollout_timer, timed
+from swarm_env.bench import peak_rss_mb, time_ppo_learn, timed
 
 
 def bench_vmas_flocking(n: int, target_s: float, repeats: int, seed: int = 0) -> dict[str, Any]:
@@ -95,12 +95,10 @@ def bench_sb3_supersuit_mpe2(n: int, timesteps: int, repeats: int, seed: int = 0
     ``ConcatVecEnv`` has no ``seed``, so PPO(seed=...) fails; like the project's peer script
     we patch the wrapper's ``seed`` to reset with the seed."""
     import statistics
-    import time
 
     import supersuit as ss
     import torch
     from mpe2 import simple_spread_v3
-    from stable_baselines3 import PPO
     from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
     torch.set_num_threads(1)
@@ -117,16 +115,7 @@ def bench_sb3_supersuit_mpe2(n: int, timesteps: int, repeats: int, seed: int = 0
         env = ss.pettingzoo_env_to_vec_env_v1(env)
         return ss.concat_vec_envs_v1(env, 1, num_cpus=0, base_class="stable_baselines3")
 
-    PPO("MlpPolicy", make(), n_steps=64, seed=seed, device="cpu").learn(64 * n * 2)
-    walls, rollouts, counts = [], [], []
-    for _ in range(repeats):
-        model = PPO("MlpPolicy", make(), seed=seed, device="cpu", verbose=0)
-        timer = rollout_timer()
-        t0 = time.perf_counter()
-        model.learn(total_timesteps=timesteps, callback=timer)
-        walls.append(time.perf_counter() - t0)
-        rollouts.append(timer.seconds)
-        counts.append(model.num_timesteps)
+    walls, rollouts, counts = time_ppo_learn(make, n, timesteps, repeats, seed)
     w = statistics.median(walls)
     return {
         "bench": "peer_ppo",
