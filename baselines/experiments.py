@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env import metrics as M
+from swarm_env.render import save_figure
 from swarm_env.scenarios import SCENARIOS
 
 
@@ -189,11 +190,7 @@ def plot_neighbor_counts(
         ax.grid(alpha=0.3)
     axes[0][-1].legend(loc="upper right", fontsize=8, ncol=2)
     fig.suptitle(title)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_series(
@@ -220,11 +217,7 @@ def plot_series(
     ax.grid(alpha=0.3)
     if len(records) > 1 or labels:
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def print_summary(summary: dict[str, Any]) -> None:

@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env.render import save_figure
+
 
 def timed(
     step: Callable[[], object], target_s: float, repeats: int, warm_s: float = 0.3
@@ -454,11 +456,7 @@ def plot_scaling(rows: list[dict[str, Any]], path: Path) -> Path:
     ax.set_title("swarm_env: cost per robot-step vs N")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

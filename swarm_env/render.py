@@ -677,3 +677,15 @@ def _write_mp4(frames: Iterator[np.ndarray], path: Path, fps: float) -> None:
     finally:
         if writer is not None:
             writer.close()
+
+
+def save_figure(fig: Any, path: str | Path, dpi: int = 110) -> Path:
+    """Lay out, save (creating parent folders) and close a matplotlib figure; its path."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path

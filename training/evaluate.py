@@ -47,6 +47,7 @@ from numpy.typing import ArrayLike
 from baselines.experiments import EpisodeRecord, plot_neighbor_counts, run_episode, to_jsonable
 from swarm_env import flocking_v0
 from swarm_env.params import FlockingParams
+from swarm_env.render import save_figure
 from swarm_env.scenarios import SCENARIOS
 
 Policy = Callable[[dict[str, np.ndarray]], dict[str, Any]]
@@ -786,12 +787,7 @@ def plot_metrics(results: EvaluationResults, out: Path) -> list[Path]:
             f"{scenario}: mean and {results.ci['confidence']:.0%} bootstrap CI over "
             f"{len(results.seeds)} seeds"
         )
-        fig.tight_layout()
-        path = out / f"metrics_{scenario}.png"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save_figure(fig, out / f"metrics_{scenario}.png", dpi=100))
     return paths
 
 
@@ -841,11 +837,7 @@ def plot_learning_curves(
     ax.set_title("learning curves (TensorBoard)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 # ---- writing everything -----------------------------------------------------------------------
