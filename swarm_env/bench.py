@@ -9,6 +9,7 @@ subprocess so its peak resident memory (RSS) is its own.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -50,6 +51,25 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def cycling(step: Callable[[Any], object], bank: Sequence[Any]) -> Callable[[], object]:
+    """A no-argument step feeding ``bank``'s pre-drawn joint actions to ``step`` in turn, so
+    the timed loop holds only the step itself."""
+    actions = itertools.cycle(bank)
+    return lambda: step(next(actions))
+
+
+def rates(n_robots: int, per: float, times: Sequence[float], calls: int) -> dict[str, Any]:
+    """The common fields of a throughput measurement: median seconds ``per`` step."""
+    return {
+        "steps_per_repeat": calls,
+        "repeat_s": [round(t, 4) for t in times],
+        "ms_per_step": round(1e3 * per, 4),
+        "env_steps_per_s": round(1.0 / per, 3),
+        "robot_steps_per_s": round(n_robots / per, 1),
+        "peak_rss_mb": round(peak_rss_mb(), 1),
+    }
+
+
 def bench_env_step(
     n_robots: int, scenario: str, policy: str, target_s: float, repeats: int, seed: int = 0
 ) -> dict[str, Any]:
@@ -60,14 +80,11 @@ def bench_env_step(
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     agents = list(env.agents)
-    state: dict[str, Any] = {"obs": obs, "i": 0}
+    state: dict[str, Any] = {"obs": obs}
+    step: Callable[[], object]
     if policy == "random":
         bank = [dict(zip(agents, rng.uniform(-1, 1, (n_robots, 2)))) for _ in range(16)]
-
-        def step() -> None:
-            state["i"] += 1
-            env.step(bank[state["i"] % 16])
-
+        step = cycling(env.step, bank)
     elif policy == "rules":
         from baselines import LeeChongPolicy
 
@@ -84,12 +101,7 @@ def bench_env_step(
         "scenario": scenario,
         "policy": policy,
         "n_robots": n_robots,
-        "steps_per_repeat": calls,
-        "repeat_s": [round(t, 4) for t in times],
-        "ms_per_step": round(1e3 * per, 4),
-        "env_steps_per_s": round(1.0 / per, 2),
-        "robot_steps_per_s": round(n_robots / per, 1),
-        "peak_rss_mb": round(peak_rss_mb(), 1),
+        **rates(n_robots, per, times, calls),
     }
 
 
@@ -125,13 +137,7 @@ def bench_split(n_robots: int, scenario: str, target_s: float, repeats: int) -> 
     for name, fn in parts.items():
         out[f"{name}_ms"] = round(1e3 * timed(fn, target_s / 2, repeats)[0], 4)
     bank = [dict(zip(env.agents, rng.uniform(-1, 1, (n_robots, 2)))) for _ in range(16)]
-    state = {"i": 0}
-
-    def step() -> None:
-        state["i"] += 1
-        env.step(bank[state["i"] % 16])
-
-    total = 1e3 * timed(step, target_s / 2, repeats)[0]
+    total = 1e3 * timed(cycling(env.step, bank), target_s / 2, repeats)[0]
     out["step_ms"] = round(total, 4)
     inner = out["sensing_ms"] + out["dynamics_ms"] + out["reward_ms"]
     out["adapter_ms"] = round(max(total - inner, 0.0), 4)
@@ -169,23 +175,14 @@ def bench_vecenv(n_worlds: int, n_robots: int, target_s: float, repeats: int) ->
     venv.reset()
     rng = np.random.default_rng(0)
     bank = [rng.uniform(-1, 1, (venv.num_envs, 2)).astype(np.float32) for _ in range(16)]
-    state = {"i": 0}
-
-    def step() -> None:
-        state["i"] += 1
-        venv.step(bank[state["i"] % 16])
-
-    per, times, _ = timed(step, target_s, repeats)
+    per, times, calls = timed(cycling(venv.step, bank), target_s, repeats)
     return {
         "bench": "vecenv",
         "scenario": "fig7",
         "n_worlds": n_worlds,
         "n_robots": n_robots,
         "num_envs": venv.num_envs,
-        "ms_per_step": round(1e3 * per, 4),
-        "robot_steps_per_s": round(venv.num_envs / per, 1),
-        "repeat_s": [round(t, 4) for t in times],
-        "peak_rss_mb": round(peak_rss_mb(), 1),
+        **rates(venv.num_envs, per, times, calls),
     }
 
 

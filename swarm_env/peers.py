@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from importlib.metadata import version
 from typing import Any
 
-from swarm_env.bench import peak_rss_mb, time_ppo_learn, timed
+from swarm_env.bench import cycling, rates, time_ppo_learn, timed
 
 
 def bench_vmas_flocking(n: int, target_s: float, repeats: int, seed: int = 0) -> dict[str, Any]:
@@ -37,25 +37,14 @@ def bench_vmas_flocking(n: int, target_s: float, repeats: int, seed: int = 0) ->
     )
     env.reset()
     bank = [[env.get_random_action(a) for a in env.agents] for _ in range(16)]
-    state = {"i": 0}
-
-    def step() -> None:
-        state["i"] += 1
-        env.step(bank[state["i"] % 16])
-
-    per, times, calls = timed(step, target_s, repeats, warm_s=0.5)
+    per, times, calls = timed(cycling(env.step, bank), target_s, repeats, warm_s=0.5)
     return {
         "bench": "peer",
         "peer": "vmas_flocking",
         "version": version("vmas"),
         "torch": torch.__version__,
         "n_robots": n,
-        "steps_per_repeat": calls,
-        "repeat_s": [round(t, 4) for t in times],
-        "ms_per_step": round(1e3 * per, 4),
-        "env_steps_per_s": round(1.0 / per, 3),
-        "robot_steps_per_s": round(n / per, 1),
-        "peak_rss_mb": round(peak_rss_mb(), 1),
+        **rates(n, per, times, calls),
     }
 
 
@@ -68,24 +57,13 @@ def bench_mpe2_spread(n: int, target_s: float, repeats: int, seed: int = 0) -> d
     for k, a in enumerate(agents):
         env.action_space(a).seed(seed + k)
     bank = [{a: env.action_space(a).sample() for a in agents} for _ in range(16)]
-    state = {"i": 0}
-
-    def step() -> None:
-        state["i"] += 1
-        env.step(bank[state["i"] % 16])
-
-    per, times, calls = timed(step, target_s, repeats, warm_s=0.5)
+    per, times, calls = timed(cycling(env.step, bank), target_s, repeats, warm_s=0.5)
     return {
         "bench": "peer",
         "peer": "mpe2_simple_spread",
         "version": version("mpe2"),
         "n_robots": n,
-        "steps_per_repeat": calls,
-        "repeat_s": [round(t, 4) for t in times],
-        "ms_per_step": round(1e3 * per, 4),
-        "env_steps_per_s": round(1.0 / per, 3),
-        "robot_steps_per_s": round(n / per, 1),
-        "peak_rss_mb": round(peak_rss_mb(), 1),
+        **rates(n, per, times, calls),
     }
 
 
