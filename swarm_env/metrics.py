@@ -281,8 +281,9 @@ def triangle_errors(
 
     Why not simply the two nearest robots (``second_neighbor="nearest"``, kept as an
     option): on a perfect triangular lattice six robots tie at d_u and the two nearest may
-    lie 120° or 180° apart, scoring (√3-1)² or 1 instead of 0 (mean 0.17 on a perfect
-    30×30 lattice), so that reading cannot tell a perfect lattice from a poor one.
+    lie 120° or 180° apart, scoring (√3-1)² or 1 instead of 0 (mean 0.12 on a perfect
+    30×30 lattice; the value depends on how the k-d tree breaks the ties), so that reading
+    cannot tell a perfect lattice from a poor one (tests/test_metrics.py).
 
     Args:
         positions: ``(N, 2)`` robot positions.

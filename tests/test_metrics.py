@@ -607,3 +607,14 @@ def test_invalid_inputs_raise() -> None:
         m.pair_distances_within(np.zeros((2, 2)), -1.0)
     with pytest.raises(ValueError):
         m.obstacle_clearance(np.zeros((2, 2)), [np.zeros((3, 3))])
+
+
+def test_two_nearest_reading_cannot_score_a_perfect_lattice_zero() -> None:
+    # The reason the Distance-Matrix triangle uses the paper's shortest-path s2 (docs/
+    # environment.md): with six robots tied at d_u, "the two nearest" may lie 120° or 180°
+    # apart, so a perfect lattice scores well above 0 under that reading.
+    ii, jj = np.meshgrid(np.arange(30), np.arange(30))
+    lattice = np.column_stack([ii.ravel() + 0.5 * (jj.ravel() % 2), jj.ravel() * SQ3 / 2])
+    nearest = m.triangle_errors(lattice, 3.5, second_neighbor="nearest")
+    assert np.nanmean(nearest) > 0.05
+    assert m.distance_matrix_error(lattice, 3.5) == pytest.approx(0.0, abs=1e-12)
