@@ -1,8 +1,9 @@
 """The ``swarm-env`` command: one entry point, one module per subcommand.
 
 Each subcommand lives in its own module with a ``main(argv) -> int`` and is imported only
-when called, so ``swarm-env run`` never imports torch. The CLI is the top of the stack: it
-is the one place in ``swarm_env`` that reaches up into ``baselines`` and ``training``.
+when called, so ``swarm-env run`` never imports torch. The CLI and the benchmark it runs
+(``swarm_env.bench``) are the top of the stack: the only places in ``swarm_env`` that reach
+up into ``baselines`` and ``training``, and only lazily, inside the commands that need them.
 """
 
 from __future__ import annotations
