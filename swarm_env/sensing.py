@@ -118,20 +118,17 @@ def observe(
     goal_dir: np.ndarray,
     obstacles: ObstacleField,
     params: FlockingParams,
-    neighbors: Neighbors | None = None,
     ray_directions: np.ndarray | None = None,
 ) -> tuple[np.ndarray, Neighbors]:
     """Every robot's observation, (N, obs_dim) float32, laid out as ``params.layout``.
 
     ``frame_angles[i]`` is the direction of robot i's x axis in the world frame.
-    ``neighbors`` may be passed when already known for these positions, and
-    ``ray_directions`` (``lidar_directions``) when the frames have not changed.
+    ``ray_directions`` (``lidar_directions``) may be passed when the frames have not changed.
     """
     n = len(positions)
     layout = params.layout
     k, n_rays, sb = params.n_neighbors, params.n_lidar_rays, params.sensing_radius
-    if neighbors is None:
-        neighbors = nearest_neighbors(positions, k, sb)
+    neighbors = nearest_neighbors(positions, k, sb)
     cos, sin = np.cos(frame_angles), np.sin(frame_angles)
     obs = np.empty((n, layout.size), dtype=np.float32)
 
