@@ -210,9 +210,9 @@ def rollout_timer() -> Any:
 
 def time_ppo_learn(
     make_env: Callable[[], Any], n_envs: int, total_timesteps: int, repeats: int, seed: int
-) -> tuple[list[float], list[float], list[int]]:
-    """Wall and rollout seconds, and SB3's timestep counts, of ``repeats`` fresh PPO
-    ``learn()`` runs with SB3's defaults (after a short warm-up run)."""
+) -> dict[str, Any]:
+    """Wall and rollout times of ``repeats`` fresh PPO ``learn()`` runs with SB3's defaults
+    (after a short warm-up run), as the result fields of a PPO measurement."""
     from stable_baselines3 import PPO
 
     PPO("MlpPolicy", make_env(), n_steps=64, seed=seed, device="cpu").learn(64 * n_envs * 2)
@@ -225,7 +225,13 @@ def time_ppo_learn(
         walls.append(time.perf_counter() - t0)
         rollouts.append(timer.seconds)
         counts.append(model.num_timesteps)
-    return walls, rollouts, counts
+    return {
+        "sb3_timesteps": counts[0],
+        "wall_s": [round(x, 3) for x in walls],
+        "timesteps_per_s": round(counts[0] / statistics.median(walls), 1),
+        "rollout_s": [round(x, 3) for x in rollouts],
+        "rollout_timesteps_per_s": round(counts[0] / statistics.median(rollouts), 1),
+    }
 
 
 def bench_ppo(n_robots: int, total_timesteps: int, repeats: int) -> dict[str, Any]:
@@ -240,18 +246,12 @@ def bench_ppo(n_robots: int, total_timesteps: int, repeats: int) -> dict[str, An
     def make() -> Any:
         return FlockingVecEnv(n_worlds=1, seed=0, n_robots=n_robots, scenario="fig7", max_cycles=25)
 
-    walls, rollouts, counts = time_ppo_learn(make, n_robots, total_timesteps, repeats, seed=0)
-    w = statistics.median(walls)
     return {
         "bench": "ppo",
         "scenario": "fig7",
         "n_robots": n_robots,
         "max_cycles": 25,
-        "sb3_timesteps": counts[0],
-        "wall_s": [round(x, 3) for x in walls],
-        "timesteps_per_s": round(counts[0] / w, 1),
-        "rollout_s": [round(x, 3) for x in rollouts],
-        "rollout_timesteps_per_s": round(counts[0] / statistics.median(rollouts), 1),
+        **time_ppo_learn(make, n_robots, total_timesteps, repeats, seed=0),
         "torch_threads": 1,
     }
 

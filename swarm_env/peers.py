@@ -72,7 +72,6 @@ def bench_sb3_supersuit_mpe2(n: int, timesteps: int, repeats: int, seed: int = 0
     route), SB3 defaults, one torch thread, as ``bench --ppo`` times ours. SuperSuit's
     ``ConcatVecEnv`` has no ``seed``, so PPO(seed=...) fails; like the project's peer script
     we patch the wrapper's ``seed`` to reset with the seed."""
-    import statistics
 
     import supersuit as ss
     import torch
@@ -93,17 +92,11 @@ def bench_sb3_supersuit_mpe2(n: int, timesteps: int, repeats: int, seed: int = 0
         env = ss.pettingzoo_env_to_vec_env_v1(env)
         return ss.concat_vec_envs_v1(env, 1, num_cpus=0, base_class="stable_baselines3")
 
-    walls, rollouts, counts = time_ppo_learn(make, n, timesteps, repeats, seed)
-    w = statistics.median(walls)
     return {
         "bench": "peer_ppo",
         "what": "SuperSuit + MPE2 simple_spread",
         "n_robots": n,
-        "sb3_timesteps": counts[0],
-        "wall_s": [round(x, 3) for x in walls],
-        "timesteps_per_s": round(counts[0] / w, 1),
-        "rollout_s": [round(x, 3) for x in rollouts],
-        "rollout_timesteps_per_s": round(counts[0] / statistics.median(rollouts), 1),
+        **time_ppo_learn(make, n, timesteps, repeats, seed),
         "torch_threads": 1,
     }
 
