@@ -338,6 +338,11 @@ class ObstacleField:
         return self._t
 
     @property
+    def has_moving(self) -> bool:
+        """Whether any obstacle moves (else ``update`` never changes the field)."""
+        return bool(self._moving)
+
+    @property
     def n_edges(self) -> int:
         """Total number of polygon edges."""
         return len(self._a)

@@ -38,20 +38,21 @@ def triangle_pair_errors(neighbors: Neighbors, d_u: float) -> np.ndarray:
     """
     assert neighbors.offsets is not None, "call sensing.observe first"
     n, k = neighbors.index.shape
-    rows = np.arange(n)
-    d_1 = np.where(neighbors.valid[:, 0], neighbors.distance[:, 0], np.nan)
-    if k < 2:
-        nan = np.full(n, np.nan)
-        return (np.stack([d_1, nan, nan], axis=1) - d_u) ** 2
-    rel = neighbors.offsets - neighbors.offsets[:, :1]  # p_k - p_s1
-    legs = np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2)  # dist(p_s1, p_k)
-    cost = np.where(neighbors.valid, neighbors.distance + legs, np.inf)
-    cost[:, 0] = np.inf
-    s2 = np.argmin(cost, axis=1)
-    has_two = neighbors.valid[:, 1]
-    d_2 = np.where(has_two, neighbors.distance[rows, s2], np.nan)
-    d_12 = np.where(has_two, legs[rows, s2], np.nan)
-    return (np.stack([d_1, d_2, d_12], axis=1) - d_u) ** 2
+    out = np.full((n, 3), np.nan)
+    valid, distance = neighbors.valid, neighbors.distance
+    out[:, 0] = np.where(valid[:, 0], distance[:, 0], np.nan)
+    if k >= 2:
+        rel = neighbors.offsets - neighbors.offsets[:, :1]  # p_k - p_s1
+        legs = np.hypot(rel[..., 0], rel[..., 1])  # dist(p_s1, p_k)
+        cost = np.where(valid, distance + legs, np.inf)
+        cost[:, 0] = np.inf
+        rows = np.arange(n)
+        s2 = np.argmin(cost, axis=1)
+        has_two = valid[:, 1]
+        out[has_two, 1] = distance[rows, s2][has_two]
+        out[has_two, 2] = legs[rows, s2][has_two]
+    out -= d_u
+    return np.square(out, out=out)
 
 
 def reward_terms(
@@ -66,7 +67,8 @@ def reward_terms(
     w = params.reward_weights
     d_u = params.d_u
     cap = d_u * d_u
-    errors = np.minimum(np.nan_to_num(triangle_pair_errors(neighbors, d_u), nan=cap), cap)
+    # fmin takes the cap where a pair is missing (NaN) as well as where it is larger.
+    errors = np.fmin(triangle_pair_errors(neighbors, d_u), cap)
     nearest = neighbors.distance[:, 0]
     return {
         "distance_matrix": -w.distance_matrix * errors.sum(axis=1) / cap,
@@ -79,4 +81,7 @@ def reward_terms(
 
 def total_reward(terms: dict[str, np.ndarray]) -> np.ndarray:
     """The reward: the sum of the terms."""
-    return np.sum([terms[name] for name in TERMS], axis=0)
+    total = terms[TERMS[0]].astype(np.float64)  # a copy, whatever the terms' dtype
+    for name in TERMS[1:]:
+        total += terms[name]
+    return total

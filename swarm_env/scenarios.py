@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.obstacles import Obstacle, Patrol
+from swarm_env.obstacles import Obstacle, ObstacleField, Patrol
 
 Box = tuple[float, float, float, float]
 
@@ -270,20 +270,24 @@ def get_scenario(scenario: str | Scenario, d_u: float = 1.0) -> Scenario:
 
 
 def sample_start_positions(
-    scenario: Scenario, n_robots: int, rng: np.random.Generator, max_rounds: int = 200
+    scenario: Scenario,
+    n_robots: int,
+    rng: np.random.Generator,
+    max_rounds: int = 200,
+    obstacle_field: ObstacleField | None = None,
 ) -> np.ndarray:
     """Distinct start positions, uniform in the start square, outside every obstacle.
 
     Rejection in batches (no loop over robots): each round draws candidates for the missing
     robots and keeps those at least ``min_start_spacing`` from every robot kept so far.
+    ``obstacle_field`` may pass the scenario's obstacles already built as a field at step 0 (the
+    world does, to save building one per episode).
     """
     from scipy.spatial import cKDTree
 
-    from swarm_env.obstacles import ObstacleField
-
     x0, x1, y0, y1 = scenario.start_box(n_robots)
     spacing = scenario.min_start_spacing
-    field_ = ObstacleField(scenario.obstacles)
+    field_ = ObstacleField(scenario.obstacles) if obstacle_field is None else obstacle_field
     kept = np.empty((0, 2))
     for _ in range(max_rounds):
         need = n_robots - len(kept)

@@ -46,49 +46,46 @@ def nearest_neighbors(positions: np.ndarray, k: int, radius: float) -> Neighbors
     """
     n = len(positions)
     kk = min(k, n - 1)
+    # Unused slots (fewer than k other robots, or fewer within radius): index n, distance inf.
+    index = np.full((n, k), n, dtype=np.intp)
+    dist = np.full((n, k), np.inf)
     if kk <= 0:
-        index = np.full((n, k), n, dtype=np.intp)
-        return Neighbors(index, np.full((n, k), np.inf), np.zeros((n, k), dtype=bool))
-    rows = np.arange(n)[:, None]
+        return Neighbors(index, dist, np.zeros((n, k), dtype=bool))
     if n <= DENSE_MAX:
-        # Squared distances from x and y separately: cheaper than an (N, N, 2) array.
+        # Distances from x and y separately: cheaper than an (N, N, 2) array.
         x, y = positions[:, 0], positions[:, 1]
-        d2 = np.subtract.outer(x, x)
-        np.square(d2, out=d2)
+        d = np.subtract.outer(x, x)
+        np.square(d, out=d)
         dy = np.subtract.outer(y, y)
         np.square(dy, out=dy)
-        d2 += dy
-        d2[d2 > radius * radius] = np.inf
-        np.fill_diagonal(d2, np.inf)
-        if kk < n - 1:
-            # The kk smallest per row (unordered): O(N) per row, not N log N.
-            index = np.argpartition(d2, kk - 1, axis=1)[:, :kk]
-        else:
-            # Every other robot is a candidate; self (inf on the diagonal) sorts last.
-            index = np.broadcast_to(np.arange(n), (n, n))
-        d2 = d2[rows, index]
-        key = np.argsort(d2, axis=1, kind="stable")
-        index, dist = index[rows, key][:, :kk], np.sqrt(d2[rows, key][:, :kk])
-        index = np.where(np.isfinite(dist), index, n)
+        d += dy
+        np.sqrt(d, out=d)
+        d[d > radius] = np.inf
+        d.flat[:: n + 1] = np.inf  # self sorts last
+        # A stable sort of each whole row orders equal distances by robot index, as
+        # documented; at N <= DENSE_MAX it is cheaper than a partition plus a sort.
+        order = np.argsort(d, axis=1, kind="stable")[:, :kk]
+        near = d[np.arange(n)[:, None], order]
+        found = np.isfinite(near)
+        dist[:, :kk] = near
+        index[:, :kk] = np.where(found, order, n)
+        return Neighbors(index, dist, np.isfinite(dist))
+    # cKDTree marks missing neighbours with index n and distance inf, as we do.
+    rows = np.arange(n)[:, None]
+    d_k, i_k = cKDTree(positions).query(positions, k=kk + 1, distance_upper_bound=radius)
+    if (i_k[:, 0] == rows[:, 0]).all():
+        d_k, i_k = d_k[:, 1:], i_k[:, 1:]
     else:
-        # cKDTree marks missing neighbours with index n and distance inf, as we do.
-        dist, index = cKDTree(positions).query(positions, k=kk + 1, distance_upper_bound=radius)
-        if (index[:, 0] == rows[:, 0]).all():
-            dist, index = dist[:, 1:], index[:, 1:]
-        else:
-            # A robot coincident with another may not come first in its own row: drop each
-            # robot by index (or the last column where it fell off the end).
-            drop = index == rows
-            drop[~drop.any(axis=1), -1] = True
-            dist, index = dist[~drop].reshape(n, kk), index[~drop].reshape(n, kk)
-    if np.any(dist[:, 1:] == dist[:, :-1]):
+        # A robot coincident with another may not come first in its own row: drop each
+        # robot by index (or the last column where it fell off the end).
+        drop = i_k == rows
+        drop[~drop.any(axis=1), -1] = True
+        d_k, i_k = d_k[~drop].reshape(n, kk), i_k[~drop].reshape(n, kk)
+    if np.any((d_k[:, 1:] == d_k[:, :-1]) & np.isfinite(d_k[:, 1:])):
         # Exact ties (rare with real positions): order them by index, as documented.
-        key = np.lexsort((index, dist), axis=1)
-        dist, index = dist[rows, key], index[rows, key]
-    if kk < k:
-        pad = ((0, 0), (0, k - kk))
-        index = np.pad(index, pad, constant_values=n)
-        dist = np.pad(dist, pad, constant_values=np.inf)
+        key = np.lexsort((i_k, d_k), axis=1)
+        d_k, i_k = d_k[rows, key], i_k[rows, key]
+    dist[:, :kk], index[:, :kk] = d_k, i_k
     return Neighbors(index, dist, np.isfinite(dist))
 
 
@@ -132,13 +129,22 @@ def observe(
     cos, sin = np.cos(frame_angles), np.sin(frame_angles)
     obs = np.empty((n, layout.size), dtype=np.float32)
 
-    obs[:, layout.goal] = to_local(np.broadcast_to(goal_dir, (n, 2)), cos, sin)
+    # Each part is rotated into the robot's frame as it is written (as ``to_local``, which
+    # would cost a temporary per part).
+    gx, gy = float(goal_dir[0]), float(goal_dir[1])
+    obs[:, 0] = cos * gx + sin * gy
+    obs[:, 1] = cos * gy - sin * gx
 
-    padded = np.concatenate([positions, np.zeros((1, 2))])  # index N -> a dummy row
-    offsets = padded[neighbors.index] - positions[:, None, :]  # (N, K, 2) world frame
+    # Offsets to the neighbours, world frame; index N (unused slot) reads a dummy row.
+    padded = np.concatenate([positions, np.zeros((1, 2))])
+    offsets = padded[neighbors.index] - positions[:, None, :]  # (N, K, 2)
     offsets[~neighbors.valid] = 0.0
     neighbors.offsets = offsets
-    obs[:, layout.neighbors] = to_local(offsets, cos, sin).reshape(n, 2 * k)
+    ox, oy = offsets[..., 0], offsets[..., 1]
+    c, s = cos[:, None], sin[:, None]
+    start = layout.neighbors.start
+    obs[:, start : start + 2 * k : 2] = c * ox + s * oy
+    obs[:, start + 1 : start + 2 * k : 2] = c * oy - s * ox
     obs[:, layout.neighbor_mask] = neighbors.valid
 
     if ray_directions is None:

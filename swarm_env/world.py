@@ -26,7 +26,7 @@ from swarm_env import rewards
 from swarm_env.obstacles import ObstacleField
 from swarm_env.params import FlockingParams
 from swarm_env.scenarios import sample_start_positions
-from swarm_env.sensing import Neighbors, lidar_directions, observe, to_world
+from swarm_env.sensing import Neighbors, lidar_directions, observe
 
 
 @dataclass
@@ -93,7 +93,9 @@ class FlockingWorld:
         self.t = 0
         self.field.update(0)
         if positions is None:
-            self.positions = sample_start_positions(self.scenario, self.n_robots, rng)
+            self.positions = sample_start_positions(
+                self.scenario, self.n_robots, rng, obstacle_field=self.field
+            )
         else:
             self.positions = self.validate_positions(positions)
         if self.params.frame == "goal":
@@ -135,9 +137,13 @@ class FlockingWorld:
     def to_world(self, actions: np.ndarray) -> np.ndarray:
         """Actions (robot frame, fraction of max_step) -> world displacements (step 1)."""
         a = np.clip(actions, -1.0, 1.0)
-        norm = np.hypot(a[:, 0], a[:, 1])
-        a = a / np.maximum(norm, 1.0)[:, None]
-        return to_world(a, self._cos, self._sin) * self.params.max_step
+        scale = self.params.max_step / np.maximum(np.hypot(a[:, 0], a[:, 1]), 1.0)
+        ax, ay = a[:, 0] * scale, a[:, 1] * scale
+        # Rotate by +angle of each robot's frame (as sensing.to_world, without temporaries).
+        out = np.empty((len(a), 2))
+        out[:, 0] = self._cos * ax - self._sin * ay
+        out[:, 1] = self._sin * ax + self._cos * ay
+        return out
 
     def step(self, actions: np.ndarray) -> StepResult:
         """Advance one cycle with validated (N, 2) finite actions."""
@@ -150,7 +156,12 @@ class FlockingWorld:
 
         self.t += 1
         self.field.update(self.t)
-        start, pushed = self.field.push_out(self.positions, self.margin)
+        if self.field.has_moving:
+            start, pushed = self.field.push_out(self.positions, self.margin)
+        else:
+            # Static obstacles: robots start outside (validated) and cut_motion keeps them
+            # there, so push_out would find nothing (tests check both over long rollouts).
+            start, pushed = self.positions, np.zeros(self.n_robots, dtype=bool)
         end, cut = self.field.cut_motion(start, start + displacement, self.margin)
         contacts = pushed | cut
         self.contact_count += int(contacts.sum())
