@@ -138,7 +138,7 @@ def observe(
     # Offsets to the neighbours, world frame; index N (unused slot) reads a dummy row.
     padded = np.concatenate([positions, np.zeros((1, 2))])
     offsets = padded[neighbors.index] - positions[:, None, :]  # (N, K, 2)
-    offsets[~neighbors.valid] = 0.0
+    offsets *= neighbors.valid[..., None]  # zero in unused slots
     neighbors.offsets = offsets
     ox, oy = offsets[..., 0], offsets[..., 1]
     c, s = cos[:, None], sin[:, None]
