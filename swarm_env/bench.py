@@ -165,19 +165,37 @@ def bench_policy(n_robots: int, scenario: str, target_s: float, repeats: int) ->
     }
 
 
-def bench_vecenv(n_worlds: int, n_robots: int, target_s: float, repeats: int) -> dict[str, Any]:
-    """Collection throughput of the SB3 VecEnv with random actions."""
-    from training.vec_env import FlockingVecEnv
+def bench_vecenv(
+    n_worlds: int, n_robots: int, target_s: float, repeats: int, route: str = "native"
+) -> dict[str, Any]:
+    """Collection throughput of an SB3 VecEnv over ``n_worlds`` fig7 worlds, random actions:
+    ours (``route="native"``, ``FlockingVecEnv``) or the PettingZoo tutorial route through
+    SuperSuit (``route="supersuit"``, ``training.supersuit_route``, with its fixes)."""
+    if route == "native":
+        from training.vec_env import FlockingVecEnv
 
-    venv = FlockingVecEnv(
-        n_worlds=n_worlds, seed=0, n_robots=n_robots, scenario="fig7", max_cycles=200
-    )
+        venv: Any = FlockingVecEnv(
+            n_worlds=n_worlds, seed=0, n_robots=n_robots, scenario="fig7", max_cycles=200
+        )
+    elif route == "supersuit":
+        from training.supersuit_route import make_supersuit_vec_env
+
+        venv = make_supersuit_vec_env(n_worlds, n_robots=n_robots, scenario="fig7", max_cycles=200)
+        venv.seed(0)
+    else:
+        raise ValueError(f"route must be 'native' or 'supersuit', got {route!r}")
     venv.reset()
     rng = np.random.default_rng(0)
     bank = [rng.uniform(-1, 1, (venv.num_envs, 2)).astype(np.float32) for _ in range(16)]
-    per, times, calls = timed(cycling(venv.step, bank), target_s, repeats)
+
+    def step(actions: np.ndarray) -> None:
+        venv.step_async(actions)
+        venv.step_wait()
+
+    per, times, calls = timed(cycling(step, bank), target_s, repeats)
     return {
         "bench": "vecenv",
+        "route": route,
         "scenario": "fig7",
         "n_worlds": n_worlds,
         "n_robots": n_robots,
@@ -289,6 +307,41 @@ def in_subprocess(spec: dict[str, Any], python: str | None = None) -> dict[str, 
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+PARTS = ("step", "split", "policy", "vecenv", "ppo", "peers")
+
+
+def merge_ppo_repeats(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per PPO measurement ("ppo" ours, "peer_ppo" the peer's) out of the one-repeat
+    rows ``main`` runs in turn: their wall and rollout times pooled, rates from the medians,
+    and ``pair_ratios``, the peer's wall time over ours for each pair run back to back."""
+    out = [r for r in rows if r.get("bench") not in ("ppo", "peer_ppo") or "error" in r]
+    merged: dict[str, dict[str, Any]] = {}
+    for kind in ("ppo", "peer_ppo"):
+        runs = [r for r in rows if r.get("bench") == kind and "error" not in r]
+        if not runs:
+            continue
+        walls = [w for r in runs for w in r["wall_s"]]
+        rollouts = [x for r in runs for x in r["rollout_s"]]
+        ts = runs[0]["sb3_timesteps"]
+        if any(r["sb3_timesteps"] != ts for r in runs):
+            raise ValueError(f"{kind} runs disagree on their timestep count")
+        merged[kind] = {
+            **runs[0],
+            "wall_s": walls,
+            "rollout_s": rollouts,
+            "timesteps_per_s": round(ts / statistics.median(walls), 1),
+            "rollout_timesteps_per_s": round(ts / statistics.median(rollouts), 1),
+            "merged_from": len(runs),
+        }
+    if "ppo" in merged and "peer_ppo" in merged:
+        ours, peer = merged["ppo"], merged["peer_ppo"]
+        if ours["sb3_timesteps"] == peer["sb3_timesteps"]:
+            ours["pair_ratios"] = [
+                round(p / o, 3) for o, p in zip(ours["wall_s"], peer["wall_s"], strict=False)
+            ]
+    return out + list(merged.values())
+
+
 # ---- report ---------------------------------------------------------------------------------
 def fmt_rate(x: float) -> str:
     return f"{x:,.0f}" if x >= 100 else f"{x:,.2f}"
@@ -303,6 +356,8 @@ def markdown_report(rows: list[dict[str, Any]], meta: dict[str, Any], command: s
         f"repeats of ~{meta['target_s']} s after a warm-up.",
         "",
     ]
+    errors = [r for r in rows if "error" in r or "skipped" in r]
+    rows = [r for r in rows if r not in errors]  # failed measurements are listed at the end
     steps = [r for r in rows if r.get("bench") == "env_step"]
     if steps:
         out += [
@@ -350,12 +405,13 @@ def markdown_report(rows: list[dict[str, Any]], meta: dict[str, Any], command: s
         out += [
             "### SB3 VecEnv collection (random actions, fig7)",
             "",
-            "| worlds | robots each | SB3 envs | ms/step | robot-steps/s |",
-            "|---|---|---|---|---|",
+            "| route | worlds | robots each | SB3 envs | ms/step | robot-steps/s |",
+            "|---|---|---|---|---|---|",
         ]
+        route_name = {"native": "FlockingVecEnv", "supersuit": "SuperSuit (tutorial route)"}
         out += [
-            f"| {r['n_worlds']} | {r['n_robots']} | {r['num_envs']} | {r['ms_per_step']:.3f} "
-            f"| {fmt_rate(r['robot_steps_per_s'])} |"
+            f"| {route_name[r.get('route', 'native')]} | {r['n_worlds']} | {r['n_robots']} | "
+            f"{r['num_envs']} | {r['ms_per_step']:.3f} | {fmt_rate(r['robot_steps_per_s'])} |"
             for r in vec
         ]
         out.append("")
@@ -390,8 +446,7 @@ def markdown_report(rows: list[dict[str, Any]], meta: dict[str, Any], command: s
             for r in peers
         ]
         out.append("")
-        out += ratio_lines(rows)
-    errors = [r for r in rows if "error" in r or "skipped" in r]
+    out += ratio_lines(rows)
     for r in errors:
         out.append(f"- not measured: {r.get('spec', r)}: {r.get('error', r.get('skipped'))}")
     return "\n".join(out) + "\n"
@@ -406,7 +461,7 @@ def ratio_lines(rows: list[dict[str, Any]]) -> list[str]:
                 return r
         return None
 
-    lines = ["### Ratios (this run)", ""]
+    lines: list[str] = []
     ours = find(bench="env_step", scenario="fig7", policy="rules", n_robots=100)
     for peer in ("vmas_flocking", "mpe2_simple_spread"):
         other = find(bench="peer", peer=peer, n_robots=100)
@@ -419,12 +474,28 @@ def ratio_lines(rows: list[dict[str, Any]]) -> list[str]:
     a = find(bench="ppo")
     b = find(bench="peer_ppo")
     if a and b:
+        pairs = a.get("pair_ratios")
+        each = (
+            f"; each pair run back to back: {', '.join(f'{x:.2f}' for x in pairs)}" if pairs else ""
+        )
         lines.append(
             f"- PPO learn(): **{a['timesteps_per_s'] / b['timesteps_per_s']:.2f}×** "
-            "SuperSuit + MPE2 at the same robot count and hyper-parameters (rollout "
-            f"collection alone: {a['rollout_timesteps_per_s'] / b['rollout_timesteps_per_s']:.2f}×)"
+            "SuperSuit + MPE2 at the same robot count and hyper-parameters (medians"
+            f"{each}; rollout collection alone: "
+            f"{a['rollout_timesteps_per_s'] / b['rollout_timesteps_per_s']:.2f}×)"
         )
-    return [*lines, ""]
+    for w in sorted(
+        {r["n_worlds"] for r in rows if r.get("bench") == "vecenv" and "error" not in r}
+    ):
+        native = find(bench="vecenv", route="native", n_worlds=w)
+        tutorial = find(bench="vecenv", route="supersuit", n_worlds=w)
+        if native and tutorial:
+            lines.append(
+                f"- VecEnv collection, {w} × {native['n_robots']} robots: FlockingVecEnv "
+                f"**{native['robot_steps_per_s'] / tutorial['robot_steps_per_s']:.2f}×** the "
+                "SuperSuit route over the same env"
+            )
+    return ["### Ratios (this run)", "", *lines, ""] if lines else []
 
 
 def plot_scaling(rows: list[dict[str, Any]], path: Path) -> Path:
@@ -435,7 +506,7 @@ def plot_scaling(rows: list[dict[str, Any]], path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    steps = [r for r in rows if r.get("bench") == "env_step"]
+    steps = [r for r in rows if r.get("bench") == "env_step" and "error" not in r]
     for scen in sorted({r["scenario"] for r in steps}):
         for pol in sorted({r["policy"] for r in steps}):
             sel = sorted(
@@ -472,6 +543,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=[1, 4, 16],
         help="VecEnv world counts (20 robots each); none to skip",
     )
+    p.add_argument(
+        "--routes",
+        nargs="+",
+        default=["native", "supersuit"],
+        choices=["native", "supersuit"],
+        help="VecEnv routes to time: ours, and the PettingZoo tutorial route via SuperSuit",
+    )
     p.add_argument("--ppo-timesteps", type=int, default=20000, help="0 skips PPO")
     p.add_argument("--peers", action="store_true", help="time VMAS and MPE2 in this run too")
     p.add_argument(
@@ -480,6 +558,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="interpreter with vmas and mpe2 installed (default: this one)",
     )
     p.add_argument("--peer-n", type=int, nargs="+", default=[10, 100])
+    p.add_argument(
+        "--only",
+        nargs="+",
+        default=list(PARTS),
+        choices=list(PARTS),
+        help="measure only these parts (default: all; 'peers' also needs --peers)",
+    )
     p.add_argument("--out", type=Path, default=Path("bench"), help="folder for JSON/md/plot")
     p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -489,42 +574,47 @@ def main(argv: Sequence[str] | None = None) -> int:
     from tqdm import tqdm
 
     t, r = args.target_s, args.repeats
+    parts = set(args.only)
     specs: list[dict[str, Any]] = []
     for scen in args.scenarios:
-        for pol in args.policies:
+        if "step" in parts:
             specs += [
                 dict(kind="env_step", n_robots=n, scenario=scen, policy=pol, target_s=t, repeats=r)
+                for pol in args.policies
                 for n in args.n
             ]
-        specs += [
-            dict(kind="split", n_robots=n, scenario=scen, target_s=t, repeats=r) for n in args.n
-        ]
-        if "rules" in args.policies:
+        if "split" in parts:
+            specs += [
+                dict(kind="split", n_robots=n, scenario=scen, target_s=t, repeats=r) for n in args.n
+            ]
+        if "policy" in parts:
             specs += [
                 dict(kind="policy", n_robots=n, scenario=scen, target_s=t, repeats=r)
                 for n in args.n
             ]
-    specs += [
-        dict(kind="vecenv", n_worlds=w, n_robots=20, target_s=t, repeats=r) for w in args.worlds
-    ]
-    if args.ppo_timesteps:
-        specs.append(dict(kind="ppo", n_robots=10, total_timesteps=args.ppo_timesteps, repeats=r))
-    if args.peers:
+    if "vecenv" in parts:
+        specs += [
+            dict(kind="vecenv", n_worlds=w, n_robots=20, target_s=t, repeats=r, route=route)
+            for route in args.routes
+            for w in args.worlds
+        ]
+    if "peers" in parts and args.peers:
         for peer in ("vmas_flocking", "mpe2_simple_spread"):
             specs += [
                 dict(kind="peer", peer=peer, n=n, target_s=max(t, 1.5), repeats=r)
                 for n in args.peer_n
             ]
-        if args.ppo_timesteps:
-            specs.append(
-                dict(
-                    kind="peer",
-                    peer="sb3_supersuit_mpe2",
-                    n=10,
-                    timesteps=args.ppo_timesteps,
-                    repeats=r,
-                )
-            )
+    if "ppo" in parts and args.ppo_timesteps:
+        # One learn() per subprocess, ours and the peer's in turn, so a slow spell of the
+        # machine hits both alike; merge_ppo_repeats gathers them afterwards.
+        ppo_ours = dict(kind="ppo", n_robots=10, total_timesteps=args.ppo_timesteps, repeats=1)
+        ppo_peer = dict(
+            kind="peer", peer="sb3_supersuit_mpe2", n=10, timesteps=args.ppo_timesteps, repeats=1
+        )
+        for _ in range(r):
+            specs.append(ppo_ours)
+            if args.peers:
+                specs.append(ppo_peer)
     meta = {
         "bench": "meta",
         "python": platform.python_version(),
@@ -543,12 +633,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             rows.append(row)
             f.write(json.dumps(row) + "\n")
             f.flush()
+    rows = merge_ppo_repeats(rows)
+    with open(args.out / "bench.jsonl", "a") as f:
+        for row in rows:
+            if row.get("merged_from"):
+                f.write(json.dumps(row) + "\n")
     command = "swarm-env bench " + " ".join(argv if argv is not None else sys.argv[2:])
     report = markdown_report(rows, meta, command.strip())
     (args.out / "bench.md").write_text(report)
-    plot_scaling(rows, args.out / "scaling.png")
+    written = ["bench.jsonl", "bench.md"]
+    if any(r.get("bench") == "env_step" and "error" not in r for r in rows):
+        plot_scaling(rows, args.out / "scaling.png")
+        written.append("scaling.png")
     print(report)
-    print(f"wrote {args.out}/bench.jsonl, bench.md, scaling.png")
+    print(f"wrote {args.out}/: {', '.join(written)}")
     return 0
 
 

@@ -1,0 +1,137 @@
+"""`swarm-env bench`: how PPO repeats are pooled, the ratios it prints, and a tiny real run.
+
+No timing is asserted (the machine is shared): only that the figures are computed from the
+measurements as documented.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+
+import pytest
+
+from swarm_env import bench
+
+
+def ppo_row(kind: str, wall: float, rollout: float, timesteps: int = 20480) -> dict:
+    return {
+        "bench": kind,
+        "n_robots": 10,
+        "sb3_timesteps": timesteps,
+        "wall_s": [wall],
+        "rollout_s": [rollout],
+        "timesteps_per_s": timesteps / wall,
+        "rollout_timesteps_per_s": timesteps / rollout,
+    }
+
+
+def test_ppo_repeats_are_pooled_in_the_order_run() -> None:
+    rows = [
+        {"bench": "env_step", "n_robots": 10},
+        ppo_row("ppo", 8.0, 1.5),
+        ppo_row("peer_ppo", 12.0, 5.0),
+        ppo_row("ppo", 7.0, 1.0),
+        ppo_row("peer_ppo", 10.0, 4.0),
+        ppo_row("ppo", 9.0, 2.0),
+        ppo_row("peer_ppo", 9.0, 6.0),
+    ]
+    merged = {r["bench"]: r for r in bench.merge_ppo_repeats(rows)}
+    assert set(merged) == {"env_step", "ppo", "peer_ppo"}
+    ours, peer = merged["ppo"], merged["peer_ppo"]
+    assert ours["wall_s"] == [8.0, 7.0, 9.0]
+    assert ours["merged_from"] == 3
+    assert ours["timesteps_per_s"] == pytest.approx(20480 / 8.0, abs=0.1)
+    assert ours["rollout_timesteps_per_s"] == pytest.approx(20480 / 1.5, abs=0.1)
+    assert peer["timesteps_per_s"] == pytest.approx(20480 / 10.0, abs=0.1)
+    # Each pair: the peer's wall time over ours, pair by pair (not sorted).
+    assert ours["pair_ratios"] == [1.5, round(10 / 7, 3), 1.0]
+
+    lines = "\n".join(bench.ratio_lines(list(merged.values())))
+    assert "**1.25×**" in lines  # ratio of the medians: (20480/8) / (20480/10)
+    assert "1.50, 1.43, 1.00" in lines
+
+
+def test_ppo_runs_of_different_lengths_are_refused() -> None:
+    rows = [ppo_row("ppo", 8.0, 1.5), ppo_row("ppo", 8.0, 1.5, timesteps=4096)]
+    with pytest.raises(ValueError, match="timestep count"):
+        bench.merge_ppo_repeats(rows)
+
+
+def test_failed_runs_are_kept_as_errors_not_pooled() -> None:
+    rows = [ppo_row("ppo", 8.0, 1.5), {"bench": "ppo", "error": "boom", "spec": {}}]
+    merged = bench.merge_ppo_repeats(rows)
+    assert [r.get("error") for r in merged] == ["boom", None]
+    assert merged[1]["merged_from"] == 1
+    assert "not measured" in bench.markdown_report(
+        merged,
+        {"machine": "x", "cores": 2, "python": "3", "numpy": "2", "repeats": 1, "target_s": 1.0},
+        "swarm-env bench",
+    )
+
+
+def test_vecenv_ratio_pairs_the_two_routes_by_world_count() -> None:
+    rows = [
+        {
+            "bench": "vecenv",
+            "route": "native",
+            "n_worlds": 4,
+            "n_robots": 20,
+            "robot_steps_per_s": 90_000.0,
+        },
+        {
+            "bench": "vecenv",
+            "route": "supersuit",
+            "n_worlds": 4,
+            "n_robots": 20,
+            "robot_steps_per_s": 45_000.0,
+        },
+        {
+            "bench": "vecenv",
+            "route": "native",
+            "n_worlds": 1,
+            "n_robots": 20,
+            "robot_steps_per_s": 70_000.0,
+        },
+    ]
+    lines = bench.ratio_lines(rows)
+    assert any("4 × 20 robots" in line and "**2.00×**" in line for line in lines)
+    assert not any("1 × 20" in line for line in lines)  # no SuperSuit row to pair with
+
+
+def test_unknown_vecenv_route_is_an_error() -> None:
+    with pytest.raises(ValueError, match="route"):
+        bench.bench_vecenv(1, 5, target_s=0.01, repeats=1, route="gym")
+
+
+def test_a_tiny_run_times_both_vecenv_routes(tmp_path) -> None:
+    out = tmp_path / "b"
+    code = bench.main(
+        [
+            "--only",
+            "vecenv",
+            "--worlds",
+            "1",
+            "--target-s",
+            "0.05",
+            "--repeats",
+            "1",
+            "--out",
+            str(out),
+        ]
+    )
+    assert code == 0
+    rows = [json.loads(line) for line in (out / "bench.jsonl").read_text().splitlines()]
+    assert rows[0]["bench"] == "meta"
+    vec = [r for r in rows if r.get("bench") == "vecenv"]
+    assert sorted(r["route"] for r in vec) == ["native", "supersuit"]
+    for r in vec:
+        assert "error" not in r
+        assert r["num_envs"] == 20
+        # robot-steps/s is num_envs over the median step time, as documented.
+        per = statistics.median(r["repeat_s"]) / r["steps_per_repeat"]
+        assert r["robot_steps_per_s"] == pytest.approx(20 / per, rel=5e-3)  # repeat_s is rounded
+    report = (out / "bench.md").read_text()
+    assert "FlockingVecEnv" in report and "SuperSuit (tutorial route)" in report
+    assert "the SuperSuit route over the same env" in report
+    assert not (out / "scaling.png").exists()  # no step() rows, so no scaling plot
