@@ -226,24 +226,46 @@ def rollout_timer() -> Any:
     return RolloutTimer()
 
 
+def time_step_wait(venv: Any) -> list[float]:
+    """Make ``venv.step_wait`` add its time to the returned one-item list (SB3's
+    ``VecEnv.step`` calls ``self.step_wait()``, so the instance attribute is what runs)."""
+    total = [0.0]
+    step_wait = venv.step_wait
+
+    def timed() -> Any:
+        t0 = time.perf_counter()
+        out = step_wait()
+        total[0] += time.perf_counter() - t0
+        return out
+
+    venv.step_wait = timed
+    return total
+
+
 def time_ppo_learn(
     make_env: Callable[[], Any], n_envs: int, total_timesteps: int, repeats: int, seed: int
 ) -> dict[str, Any]:
     """Wall and rollout times of ``repeats`` fresh PPO ``learn()`` runs with SB3's defaults
-    (after a short warm-up run), as the result fields of a PPO measurement."""
+    (after a short warm-up run), as the result fields of a PPO measurement; ``env_s`` is the
+    part of the rollout spent in the VecEnv's ``step_wait`` (auto-resets included), the rest
+    of the rollout being SB3's own per-step work."""
     from stable_baselines3 import PPO
 
     PPO("MlpPolicy", make_env(), n_steps=64, seed=seed, device="cpu").learn(64 * n_envs * 2)
-    walls, rollouts, counts = [], [], []
+    walls, rollouts, envs, counts = [], [], [], []
     for _ in range(repeats):
-        model = PPO("MlpPolicy", make_env(), seed=seed, device="cpu", verbose=0)
+        venv = make_env()
+        env_s = time_step_wait(venv)
+        model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0)
         timer = rollout_timer()
         t0 = time.perf_counter()
         model.learn(total_timesteps=total_timesteps, callback=timer)
         walls.append(time.perf_counter() - t0)
         rollouts.append(timer.seconds)
+        envs.append(env_s[0])
         counts.append(model.num_timesteps)
     return {
+        "env_s": [round(x, 3) for x in envs],
         "sb3_timesteps": counts[0],
         "wall_s": [round(x, 3) for x in walls],
         "timesteps_per_s": round(counts[0] / statistics.median(walls), 1),
@@ -322,6 +344,7 @@ def merge_ppo_repeats(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             continue
         walls = [w for r in runs for w in r["wall_s"]]
         rollouts = [x for r in runs for x in r["rollout_s"]]
+        envs = [x for r in runs for x in r.get("env_s", [])]
         ts = runs[0]["sb3_timesteps"]
         if any(r["sb3_timesteps"] != ts for r in runs):
             raise ValueError(f"{kind} runs disagree on their timestep count")
@@ -329,6 +352,7 @@ def merge_ppo_repeats(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             **runs[0],
             "wall_s": walls,
             "rollout_s": rollouts,
+            "env_s": envs,
             "timesteps_per_s": round(ts / statistics.median(walls), 1),
             "rollout_timesteps_per_s": round(ts / statistics.median(rollouts), 1),
             "merged_from": len(runs),
@@ -421,15 +445,22 @@ def markdown_report(rows: list[dict[str, Any]], meta: dict[str, Any], command: s
             "### PPO `learn()` (SB3 defaults: n_steps 2048 per sub-env, batch 64, 10 epochs;"
             " 1 torch thread)",
             "",
-            "| what | N | timesteps | wall (s) | timesteps/s | rollout only: timesteps/s |",
-            "|---|---|---|---|---|---|",
+            "Medians over the runs; the rollout is split into the VecEnv's `step_wait` and SB3's"
+            " own per-step work, and the rest of `learn()` is the gradient phase.",
+            "",
+            "| what | N | timesteps | wall (s) | rollout (s) | env in rollout (s) "
+            "| rest: gradient phase (s) | timesteps/s | rollout only: timesteps/s |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for r in ppo:
             name = "swarm_env FlockingVecEnv" if r["bench"] == "ppo" else r.get("what", "peer")
+            med = statistics.median
+            env_s = f"{med(r['env_s']):.2f}" if r.get("env_s") else "–"
+            grad = med(w - x for w, x in zip(r["wall_s"], r["rollout_s"], strict=True))
             out.append(
-                f"| {name} | {r['n_robots']} | {r['sb3_timesteps']:,} | "
-                f"{statistics.median(r['wall_s']):.1f} | {fmt_rate(r['timesteps_per_s'])} | "
-                f"{fmt_rate(r['rollout_timesteps_per_s'])} |"
+                f"| {name} | {r['n_robots']} | {r['sb3_timesteps']:,} | {med(r['wall_s']):.2f} "
+                f"| {med(r['rollout_s']):.2f} | {env_s} | {grad:.2f} | "
+                f"{fmt_rate(r['timesteps_per_s'])} | {fmt_rate(r['rollout_timesteps_per_s'])} |"
             )
         out.append("")
     peers = [r for r in rows if r.get("bench") == "peer" and "env_steps_per_s" in r]

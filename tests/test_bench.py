@@ -135,3 +135,31 @@ def test_a_tiny_run_times_both_vecenv_routes(tmp_path) -> None:
     assert "FlockingVecEnv" in report and "SuperSuit (tutorial route)" in report
     assert "the SuperSuit route over the same env" in report
     assert not (out / "scaling.png").exists()  # no step() rows, so no scaling plot
+
+
+@pytest.mark.parametrize("route", ["native", "supersuit"])
+def test_step_wait_timer_counts_the_steps_sb3_makes(route: str) -> None:
+    import numpy as np
+
+    if route == "native":
+        from training.vec_env import FlockingVecEnv
+
+        venv = FlockingVecEnv(n_worlds=1, seed=0, n_robots=4, scenario="open", max_cycles=5)
+    else:
+        from training.supersuit_route import make_supersuit_vec_env
+
+        venv = make_supersuit_vec_env(1, n_robots=4, scenario="open", max_cycles=5)
+    calls = []
+    inner = venv.step_wait
+    venv.step_wait = lambda: calls.append(1) or inner()
+    total = bench.time_step_wait(venv)
+    venv.reset()
+    done_at = []
+    for t in range(1, 8):  # across the auto-reset after step 5
+        obs, _, dones, _ = venv.step(np.zeros((4, 2), np.float32))
+        if dones.all():
+            done_at.append(t)
+    assert done_at == [5]
+    assert len(calls) == 7  # every step went through the timed wrapper, once
+    assert total[0] > 0.0
+    assert obs.shape == (4, venv.observation_space.shape[0])
