@@ -265,7 +265,8 @@ class FlockingEnv(ParallelEnv):
         return self.world.t
 
     def metrics(self) -> dict[str, Any]:
-        """The metrics of the current state (definitions in swarm_env.metrics, docs/metrics.md)."""
+        """The metrics of the current state (definitions in swarm_env.metrics and the Metrics
+        section of docs/environment.md)."""
         p = self.params
         w = self.world
         out = metrics_lib.summary(

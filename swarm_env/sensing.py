@@ -15,8 +15,9 @@ from scipy.spatial import cKDTree
 from swarm_env.obstacles import ObstacleField
 from swarm_env.params import FlockingParams
 
-# Above this many robots the O(N^2) dense search loses to a k-d tree (measured with K = 16:
-# equal near 50 robots, the tree 1.4x faster at 100; docs/performance.md).
+# Above this many robots the O(N^2) dense search loses to a k-d tree (K = 16,
+# scripts/neighbor_crossover.py: dense 1.5x faster at 40, within 20 % either way at 48-64,
+# the tree 1.6x faster at 100; docs/performance.md).
 DENSE_MAX = 48
 
 
