@@ -90,24 +90,14 @@ def nearest_neighbors(positions: np.ndarray, k: int, radius: float) -> Neighbors
     return Neighbors(index, dist, np.isfinite(dist))
 
 
-def to_local(vectors: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
-    """World vectors (N, ..., 2) into each robot's frame: rotate by -angle of robot n.
-
-    ``cos``/``sin`` are (N,) of each robot's frame angle. Elementwise, not a batched matmul:
-    much cheaper for 2-D.
-    """
-    shape = (-1,) + (1,) * (vectors.ndim - 2)
-    c, s = cos.reshape(shape), sin.reshape(shape)
-    x, y = vectors[..., 0], vectors[..., 1]
-    out = np.empty(np.broadcast_shapes(vectors.shape, (*c.shape, 1)))
-    out[..., 0] = c * x + s * y
-    out[..., 1] = c * y - s * x
-    return out
-
-
-def to_world(vectors: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
-    """Robot-frame vectors (N, ..., 2) into the world frame: rotate by +angle of robot n."""
-    return to_local(vectors, cos, -sin)
+def to_frame(
+    x: np.ndarray | float, y: np.ndarray | float, cos: np.ndarray, sin: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Components of world vectors (x, y) in frames turned by angle a (``cos``/``sin`` of a,
+    broadcast against x and y): the vectors rotated by -a. ``to_frame(x, y, cos, -sin)``
+    rotates by +a, from those frames back to the world. Two arrays, not an (..., 2) stack:
+    callers write the components where they belong, with no temporary in between."""
+    return cos * x + sin * y, cos * y - sin * x
 
 
 def observe(
@@ -130,22 +120,17 @@ def observe(
     cos, sin = np.cos(frame_angles), np.sin(frame_angles)
     obs = np.empty((n, layout.size), dtype=np.float32)
 
-    # Each part is rotated into the robot's frame as it is written (as ``to_local``, which
-    # would cost a temporary per part).
-    gx, gy = float(goal_dir[0]), float(goal_dir[1])
-    obs[:, 0] = cos * gx + sin * gy
-    obs[:, 1] = cos * gy - sin * gx
+    obs[:, 0], obs[:, 1] = to_frame(float(goal_dir[0]), float(goal_dir[1]), cos, sin)
 
     # Offsets to the neighbours, world frame; index N (unused slot) reads a dummy row.
     padded = np.concatenate([positions, np.zeros((1, 2))])
     offsets = padded[neighbors.index] - positions[:, None, :]  # (N, K, 2)
     offsets *= neighbors.valid[..., None]  # zero in unused slots
     neighbors.offsets = offsets
-    ox, oy = offsets[..., 0], offsets[..., 1]
-    c, s = cos[:, None], sin[:, None]
     start = layout.neighbors.start
-    obs[:, start : start + 2 * k : 2] = c * ox + s * oy
-    obs[:, start + 1 : start + 2 * k : 2] = c * oy - s * ox
+    obs[:, start : start + 2 * k : 2], obs[:, start + 1 : start + 2 * k : 2] = to_frame(
+        offsets[..., 0], offsets[..., 1], cos[:, None], sin[:, None]
+    )
     obs[:, layout.neighbor_mask] = neighbors.valid
 
     if ray_directions is None:

@@ -26,7 +26,7 @@ from swarm_env import rewards
 from swarm_env.obstacles import ObstacleField
 from swarm_env.params import FlockingParams
 from swarm_env.scenarios import sample_start_positions
-from swarm_env.sensing import Neighbors, lidar_directions, observe
+from swarm_env.sensing import Neighbors, lidar_directions, observe, to_frame
 
 
 @dataclass
@@ -138,11 +138,9 @@ class FlockingWorld:
         """Actions (robot frame, fraction of max_step) -> world displacements (step 1)."""
         a = np.clip(actions, -1.0, 1.0)
         scale = self.params.max_step / np.maximum(np.hypot(a[:, 0], a[:, 1]), 1.0)
-        ax, ay = a[:, 0] * scale, a[:, 1] * scale
-        # Rotate by +angle of each robot's frame (as sensing.to_world, without temporaries).
         out = np.empty((len(a), 2))
-        out[:, 0] = self._cos * ax - self._sin * ay
-        out[:, 1] = self._sin * ax + self._cos * ay
+        # From each robot's frame to the world: rotate by +angle.
+        out[:, 0], out[:, 1] = to_frame(a[:, 0] * scale, a[:, 1] * scale, self._cos, -self._sin)
         return out
 
     def step(self, actions: np.ndarray) -> StepResult:
