@@ -233,12 +233,17 @@ def print_summary(summary: dict[str, Any]) -> None:
         ("min pair distance", f"{summary['min_pair_distance']:.3f}"),
         ("goal progress (mean, d_u)", f"{summary['final_goal_progress']:.2f}"),
         ("arrived (fraction past goal line)", f"{summary['final_arrival_fraction']:.2f}"),
-        ("time to 90% arrival (s)", summary["time_to_90pct_arrival_s"]),
+        ("time to 90% arrival (s)", _fmt_or_never(summary["time_to_90pct_arrival_s"], "{:.1f}")),
         ("episode reward per robot", f"{summary['episode_reward_per_robot']:.1f}"),
     ]
     width = max(len(r[0]) for r in rows)
     for name, value in rows:
         print(f"  {name:<{width}}  {value}")
+
+
+def _fmt_or_never(value: float | None, fmt: str) -> str:
+    """``value`` formatted, or "never" for None (the event did not happen)."""
+    return "never" if value is None else fmt.format(value)
 
 
 def to_jsonable(obj: Any) -> Any:
