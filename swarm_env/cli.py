@@ -15,6 +15,7 @@ from collections.abc import Sequence
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("baselines.experiments", "run the rule policy on one scenario and write figures"),
     "reproduce": ("baselines.experiments", "rerun the paper's experiments (§5)"),
+    "sweep": ("baselines.sweep", "run the rule controller over a grid of its choices"),
     "bench": ("swarm_env.bench", "measure speed; --peers times VMAS and MPE2 too"),
     "train": ("training.train", "train PPO with Stable-Baselines3"),
     "evaluate": ("training.evaluate", "score policies on the paper's metrics"),

@@ -1,0 +1,521 @@
+"""``swarm-env sweep``: the rule controller over a grid of ``ControllerChoices``, as one table.
+
+This is the committed command behind the tables of docs/controller.md's "Interpretation
+choices". It runs ``LeeChongPolicy(env, **choices)`` for every row of a grid of choices, on
+every scenario and seed, and prints one markdown table per scenario (mean over seeds):
+
+    python -m baselines.sweep --set area_half_angle=45,60,95 --scenarios open fig7
+
+Grid: ``--set FIELD=V1,V2,...`` (repeatable) gives a ``ControllerChoices`` field and its
+values (angles in degrees, as the fields take them; ``default`` is the field's default);
+the rows are the cartesian product of all ``--set`` lists (none: one row, the defaults).
+A grid that is not a product is a union of products separated by ``--or``:
+``--set navigation=literal --set area_half_angle=95,60 --or --set navigation=drift``.
+``--env KEY=VALUE`` (repeatable) overrides ``FlockingParams`` fields (validated by the env).
+
+Metrics of one episode of T steps (each from ``swarm_env.metrics``, via the env's
+``metrics()``); the table shows their mean over seeds:
+
+- **speed**: centroid advance along G per step over the middle half of the run, i.e.
+  (``goal_progress`` at step 3T/4 − at step T/4) / (3T/4 − T/4), in d_u per step (measured at
+  exactly those steps, whatever ``--record-every``);
+- **nbr**: mean number of robots at d_u ± δ·d_u per robot (``neighbors_at_du``, δ the env's
+  ``du_tolerance``, 0.1 by default) at the end;
+- **t90**: first recorded step with ≥ 90 % of the robots past the goal line
+  (``arrival_fraction``); mean over the seeds that reach it, shown with how many did,
+  e.g. "858 (3/3)"; "never" if none. Metrics are recorded every ``--record-every`` steps
+  (default 10) and at the end, so t90 has that resolution;
+- **arrived**: fraction of robots past the goal line at the end;
+- **end comps**: swarms at the end (``n_components``, link (1+√3)/2·d_u);
+- **max comps**: the largest number of swarms over the recorded steps after the reset (the
+  random start itself is left out);
+- **out**: robots not in the largest swarm at the end (``swarm_labels``);
+- **contacts**: obstacle contacts over the episode (robot-steps whose move the env cut or
+  that a moving obstacle pushed);
+- **isolated**: robots at the end with no robot within 1.22 d_u (``pair_distances_within``).
+
+``--out PATH`` writes the table (PATH, markdown) and PATH with suffix ``.json``: the
+settings, every episode's scalars (also the share of robot-steps per behaviour) and each
+row's means. ``--jobs N`` runs episodes in N processes; results do not depend on N (each
+episode is determined by its seed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import json
+import math
+import shlex
+import sys
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from baselines.experiments import EpisodeRecord, to_jsonable
+from baselines.lee_chong import BEHAVIORS, ControllerChoices, LeeChongPolicy
+from swarm_env import metrics as M
+from swarm_env.params import FlockingParams
+from swarm_env.scenarios import SCENARIOS
+
+DEFAULT_SCENARIOS = ("open", "fig7", "fig9")
+DEFAULT_STEPS = {"open": 800, "fig7": 1500, "fig9": 1200, "corridor": 1500}
+ISOLATION_RADIUS = 1.22  # times d_u: a robot with nobody this close is "isolated"
+OR = "--or"
+# Options of the grid itself; the others are set by their own options (--scenarios, ...).
+_RESERVED_ENV = {"scenario": "--scenarios", "n_robots": "--n-robots", "max_cycles": "--steps"}
+CHOICE_FIELDS: dict[str, dataclasses.Field[Any]] = {
+    f.name: f for f in dataclasses.fields(ControllerChoices)
+}
+_DEFAULTS = ControllerChoices()
+
+METRICS = (
+    ("speed", "speed"),
+    ("nbr", "nbr"),
+    ("t90", "t90"),
+    ("arrived", "arrived"),
+    ("end_comps", "end comps"),
+    ("max_comps", "max comps"),
+    ("out", "out"),
+    ("contacts", "contacts"),
+    ("isolated", "isolated"),
+)
+DEFINITIONS = (
+    "speed = centroid advance along G per step over steps T/4..3T/4 (d_u/step); "
+    "nbr = mean robots at d_u ± 0.1 d_u per robot at the end (metrics.neighbors_at_du); "
+    "t90 = first recorded step with ≥ 90 % of the robots past the goal line, mean over the "
+    "seeds that reach it (how many did); arrived = fraction past the goal line at the end; "
+    "end comps = swarms at the end (link (1+√3)/2 d_u, metrics.n_components); max comps = "
+    "most swarms over the recorded steps after the reset; out = robots not in the largest "
+    "swarm at the end; contacts = obstacle contacts over the episode; isolated = robots at "
+    "the end with no robot within 1.22 d_u"
+)
+
+
+# ---- one episode ---------------------------------------------------------------------------
+class Task(NamedTuple):
+    """One episode of the sweep: grid row, scenario and seed, and everything to run it."""
+
+    row: int
+    scenario: str
+    seed: int
+    choices: dict[str, Any]
+    env_kwargs: dict[str, Any]
+    record_every: int
+
+
+def run_task(task: Task) -> dict[str, Any]:
+    """Run one episode of ``LeeChongPolicy(env, **task.choices)``; its scalar metrics.
+
+    Acts through the PettingZoo API as ``experiments.run_episode`` does; reads the true
+    positions for the metrics. Everything per step is vectorised over robots.
+    """
+    from swarm_env import flocking_v0
+
+    env = flocking_v0.parallel_env(**task.env_kwargs)
+    policy = LeeChongPolicy(env, **task.choices)
+    obs, _ = env.reset(seed=task.seed)
+    raw = env.unwrapped
+    p, w = raw.params, raw.world
+    steps = p.max_cycles
+    marks = (steps // 4, (3 * steps) // 4)
+    progress: dict[int, float] = {}
+
+    def mark() -> None:
+        if w.t in marks:
+            progress[w.t] = M.goal_progress(w.positions, w.start_positions, w.goal_dir)
+
+    rec = EpisodeRecord(p.scenario.name, p.n_robots, p.sensing_radius, task.seed, p.dt)
+    n_beh = len(BEHAVIORS)
+    rec.append(raw.metrics(), [0] * n_beh)
+    mark()
+    behavior_steps = np.zeros(n_beh, dtype=np.int64)
+    while env.agents:
+        obs, *_ = env.step(policy(obs))
+        counts = np.bincount(np.asarray(policy.last_behavior), minlength=n_beh)
+        behavior_steps += counts
+        mark()
+        if w.t % task.record_every == 0 or not env.agents:
+            rec.append(raw.metrics(), counts.tolist())
+    env.close()
+
+    pos = w.positions
+    _, labels = M.swarm_labels(pos, p.link_distance)
+    i, j, _ = M.pair_distances_within(pos, ISOLATION_RADIUS * p.d_u)
+    has_close = np.zeros(len(pos), dtype=bool)
+    has_close[i] = True
+    has_close[j] = True
+    t = np.asarray(rec.t)
+    arrival = np.asarray(rec.arrival_fraction)
+    reached = np.flatnonzero(arrival >= 0.9)
+    span = marks[1] - marks[0]
+    speed = (progress[marks[1]] - progress[marks[0]]) / span / p.d_u if span > 0 else math.nan
+    return {
+        "row": task.row,
+        "scenario": task.scenario,
+        "seed": task.seed,
+        "steps": int(w.t),
+        "speed": float(speed),
+        "nbr": rec.mean_neighbors_at_du[-1],
+        "t90": int(t[reached[0]]) if len(reached) else None,
+        "arrived": rec.arrival_fraction[-1],
+        "end_comps": rec.n_components[-1],
+        "max_comps": max(rec.n_components[1:], default=rec.n_components[0]),
+        "out": int(len(pos) - np.bincount(labels).max()) if len(pos) else 0,
+        "contacts": rec.obstacle_contacts[-1],
+        "isolated": int(np.count_nonzero(~has_close)),
+        "final_goal_progress": rec.goal_progress[-1],
+        "final_distance_matrix_error": rec.distance_matrix_error[-1],
+        "min_pair_distance": float(np.min(rec.min_pair_distance)),
+        "behavior_share": {
+            name: float(c) / max(1, int(behavior_steps.sum()))
+            for name, c in zip(BEHAVIORS, behavior_steps)
+        },
+    }
+
+
+# ---- the grid ------------------------------------------------------------------------------
+def _field_error(message: str) -> str:
+    return f"{message}; allowed fields: {', '.join(CHOICE_FIELDS)}"
+
+
+def parse_choice_value(name: str, text: str) -> Any:
+    """One ``--set`` value as the field takes it (float, int or str); ValueError if bad."""
+    text = text.strip()
+    default = getattr(_DEFAULTS, name)
+    if text == "default":
+        value: Any = CHOICE_FIELDS[name].default
+    elif isinstance(default, bool) or not isinstance(default, (int, float)):
+        value = text
+    elif name == "partition_half_angle" and text.lower() == "none":
+        value = None  # the same as area_half_angle
+    else:
+        number = text.removesuffix("°").removesuffix("deg")
+        try:
+            value = int(number) if isinstance(default, int) else float(number)
+        except ValueError:
+            kind = "an int" if isinstance(default, int) else "a number"
+            raise ValueError(f"{name} must be {kind}, got {text!r}") from None
+    ControllerChoices(**{name: value})  # the field's own check (ValueError naming it)
+    return value
+
+
+def parse_set(text: str) -> tuple[str, list[Any]]:
+    """``FIELD=V1,V2,...`` -> (field, values); ValueError naming the field if bad."""
+    name, sep, values = text.partition("=")
+    name = name.strip()
+    if not sep or not values.strip():
+        raise ValueError(_field_error(f"--set {text!r}: expected FIELD=V1,V2,..."))
+    if name not in CHOICE_FIELDS:
+        raise ValueError(_field_error(f"--set: unknown field {name!r}"))
+    try:
+        return name, [parse_choice_value(name, v) for v in values.split(",")]
+    except ValueError as e:
+        raise ValueError(_field_error(f"--set {text!r}: {e}")) from None
+
+
+def product_rows(sets: Sequence[tuple[str, list[Any]]]) -> list[dict[str, Any]]:
+    """The cartesian product of ``--set`` lists, in the order given (one empty row if none)."""
+    names = [name for name, _ in sets]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(_field_error(f"--set: field(s) {dup} given twice in one grid"))
+    return [dict(zip(names, combo)) for combo in itertools.product(*(v for _, v in sets))]
+
+
+def parse_env_value(text: str) -> Any:
+    """A ``--env`` value: int, else float, else None/true/false, else the string."""
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return {"none": None, "true": True, "false": False}.get(text.lower(), text)
+
+
+# ---- command line --------------------------------------------------------------------------
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="swarm-env sweep",
+        description="Run the rule controller over a grid of ControllerChoices and print one "
+        "markdown table per scenario (means over seeds). Rows: the cartesian product of the "
+        f"--set lists; '{OR}' starts another product (the rows are the union).",
+        epilog="Metrics: " + DEFINITIONS + ". Fields: " + ", ".join(CHOICE_FIELDS) + ".",
+    )
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="FIELD=V1,V2,...",
+        help="a ControllerChoices field and its values (angles in degrees; 'default' for "
+        "the field's default); repeatable",
+    )
+    p.add_argument(
+        "--env",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a FlockingParams override, e.g. activation=asynchronous; repeatable",
+    )
+    p.add_argument(
+        "--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS), choices=sorted(SCENARIOS)
+    )
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--n-robots", type=int, default=100)
+    p.add_argument(
+        "--steps",
+        action="append",
+        default=[],
+        metavar="SCEN=N",
+        help="episode length per scenario (defaults: "
+        + ", ".join(f"{k} {v}" for k, v in DEFAULT_STEPS.items())
+        + ")",
+    )
+    p.add_argument("--record-every", type=int, default=10, help="record metrics every k steps")
+    p.add_argument("--jobs", type=int, default=1, help="episodes run in this many processes")
+    p.add_argument("--out", type=Path, default=None, help="write the table here (.md) + .json")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _split_or(argv: Sequence[str]) -> list[list[str]]:
+    groups: list[list[str]] = [[]]
+    for a in argv:
+        if a == OR:
+            groups.append([])
+        else:
+            groups[-1].append(a)
+    return groups
+
+
+def _command(argv: Sequence[str]) -> str:
+    prog = "swarm-env sweep" if Path(sys.argv[0]).name == "swarm-env" else None
+    return (prog or "python -m baselines.sweep") + (" " + shlex.join(argv) if argv else "")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    command = _command(argv)
+    ap = parser()
+    groups = _split_or(argv)
+    try:
+        args = ap.parse_args([a for a in argv if a != OR])
+        # Each --or group's own --set lists (the other options may stand in any group).
+        only_sets = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+        only_sets.add_argument("--set", dest="sets", action="append", default=[])
+        grids = [only_sets.parse_known_args(g)[0].sets for g in groups]
+        try:
+            rows = [r for sets in grids for r in product_rows(_sets(sets))]
+            env_kw = _env_overrides(args.env)
+            steps = _steps(args.steps)
+        except ValueError as e:
+            ap.error(str(e))
+        if args.n_robots < 1:
+            ap.error(f"--n-robots must be >= 1, got {args.n_robots}")
+        if args.record_every < 1:
+            ap.error(f"--record-every must be >= 1, got {args.record_every}")
+        if args.jobs < 1:
+            ap.error(f"--jobs must be >= 1, got {args.jobs}")
+        env_of: dict[str, dict[str, Any]] = {}
+        for scen in args.scenarios:
+            kw = {**env_kw, "scenario": scen, "n_robots": args.n_robots}
+            kw["max_cycles"] = steps.get(scen, DEFAULT_STEPS[scen])
+            try:
+                FlockingParams.from_kwargs(**kw)
+            except (TypeError, ValueError) as e:
+                ap.error(f"--env: {e}")
+            env_of[scen] = kw
+    except SystemExit as e:  # argparse's errors (exit 2) and --help (exit 0)
+        return int(e.code or 0) if not isinstance(e.code, str) else 2
+
+    tasks = [
+        Task(k, scen, seed, row, env_of[scen], args.record_every)
+        for k, row in enumerate(rows)
+        for scen in args.scenarios
+        for seed in args.seeds
+    ]
+    start = time.perf_counter()
+    episodes = run_tasks(tasks, args.jobs, progress=not args.no_progress)
+    wall = time.perf_counter() - start
+    result = aggregate(rows, episodes, args.scenarios, args.seeds)
+    fields = list(dict.fromkeys(name for row in rows for name in row))
+    md = render(command, result, fields, args, env_kw, {s: env_of[s]["max_cycles"] for s in env_of})
+    print(md, end="")
+    print(
+        f"{len(tasks)} episodes in {wall:.1f} s with --jobs {args.jobs}",
+        file=sys.stderr,
+    )
+    if args.out is not None:
+        out = args.out if args.out.suffix == ".md" else args.out.with_suffix(".md")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(md)
+        doc = {
+            "command": command,
+            "definitions": DEFINITIONS,
+            "settings": {
+                "scenarios": args.scenarios,
+                "seeds": args.seeds,
+                "n_robots": args.n_robots,
+                "steps": {s: env_of[s]["max_cycles"] for s in env_of},
+                "record_every": args.record_every,
+                "env": env_kw,
+                "isolation_radius_du": ISOLATION_RADIUS,
+            },
+            "wall_time_s": wall,
+            "jobs": args.jobs,
+            "rows": result,
+        }
+        json_path = out.with_suffix(".json")
+        json_path.write_text(json.dumps(to_jsonable(doc), indent=1) + "\n")
+        print(f"wrote {out} and {json_path}", file=sys.stderr)
+    return 0
+
+
+def _sets(texts: Sequence[str]) -> list[tuple[str, list[Any]]]:
+    return [parse_set(t) for t in texts]
+
+
+def _env_overrides(texts: Sequence[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for text in texts:
+        key, sep, value = text.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--env {text!r}: expected KEY=VALUE")
+        if key in _RESERVED_ENV:
+            raise ValueError(f"--env {key}: set it with {_RESERVED_ENV[key]}")
+        out[key] = parse_env_value(value.strip())
+    return out
+
+
+def _steps(texts: Sequence[str]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for text in texts:
+        scen, _, n = text.partition("=")
+        if scen not in SCENARIOS:
+            raise ValueError(f"--steps {text!r}: scenario must be one of {sorted(SCENARIOS)}")
+        try:
+            out[scen] = int(n)
+        except ValueError:
+            raise ValueError(f"--steps {text!r}: N must be an int >= 1") from None
+        if out[scen] < 1:
+            raise ValueError(f"--steps {text!r}: N must be an int >= 1")
+    return out
+
+
+def run_tasks(tasks: Sequence[Task], jobs: int, progress: bool = True) -> list[dict[str, Any]]:
+    """Every task's episode scalars, in task order, with a progress bar over episodes."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(tasks), desc="sweep", unit="episode", disable=not progress)
+    out: list[dict[str, Any]] = []
+    try:
+        if jobs == 1:
+            for task in tasks:
+                out.append(run_task(task))
+                bar.update(1)
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                for res in pool.map(run_task, tasks):  # in task order
+                    out.append(res)
+                    bar.update(1)
+    finally:
+        bar.close()
+    return out
+
+
+# ---- aggregation and table -----------------------------------------------------------------
+def _mean(values: Sequence[float]) -> float:
+    return float(np.mean(values)) if len(values) else math.nan
+
+
+def aggregate(
+    rows: Sequence[dict[str, Any]],
+    episodes: Sequence[dict[str, Any]],
+    scenarios: Sequence[str],
+    seeds: Sequence[int],
+) -> list[dict[str, Any]]:
+    """Per row: its choices, and per scenario the episodes and their means over seeds."""
+    result = []
+    for k, row in enumerate(rows):
+        per: dict[str, Any] = {}
+        for scen in scenarios:
+            eps = [e for e in episodes if e["row"] == k and e["scenario"] == scen]
+            reached = [e["t90"] for e in eps if e["t90"] is not None]
+            means: dict[str, float | None] = {
+                key: _mean([e[key] for e in eps]) for key, _ in METRICS if key != "t90"
+            }
+            means["t90"] = _mean(reached) if reached else None
+            per[scen] = {
+                "mean": means,
+                "t90_reached": len(reached),
+                "n_seeds": len(eps),
+                "episodes": eps,
+            }
+        result.append({"choices": dict(row), "scenarios": per})
+    return result
+
+
+def _value_text(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def _fmt(key: str, means: dict[str, Any], reached: int, n: int) -> str:
+    v = means[key]
+    if key == "t90":
+        return "never" if v is None else f"{v:.0f} ({reached}/{n})"
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "–"
+    if key == "arrived":
+        return f"{100 * v:.1f}".removesuffix(".0") + " %"
+    digits = {"speed": 3, "nbr": 2, "end_comps": 2, "max_comps": 2, "contacts": 0}.get(key, 1)
+    text = f"{v:.{digits}f}"
+    return text.lstrip("-") if float(text) == 0 else text  # no "-0.000"
+
+
+def render(
+    command: str,
+    result: Sequence[dict[str, Any]],
+    fields: Sequence[str],
+    args: argparse.Namespace,
+    env_kw: dict[str, Any],
+    steps: dict[str, int],
+) -> str:
+    """The markdown: the command, the definitions, then one table per scenario."""
+    env_text = ", ".join(f"{k}={v}" for k, v in env_kw.items()) or "defaults"
+    lines = [
+        f"`{command}`",
+        "",
+        f"LeeChongPolicy over {len(result)} row(s) of ControllerChoices (other fields at "
+        f"their defaults); {args.n_robots} robots, env {env_text}; seeds "
+        f"{' '.join(map(str, args.seeds))}; values are means over seeds. Metrics are "
+        f"recorded every {args.record_every} steps and at the end (t90 has that "
+        f"resolution). {DEFINITIONS}.",
+    ]
+    header_fields = list(fields) or ["choices"]
+    for scen in args.scenarios:
+        lines += ["", f"**{scen}** ({steps[scen]} steps)", ""]
+        lines.append("| " + " | ".join([*header_fields, *(h for _, h in METRICS)]) + " |")
+        lines.append("|" + "---|" * (len(header_fields) + len(METRICS)))
+        for row in result:
+            choices = row["choices"]
+            if fields:
+                cells = [_value_text(choices.get(f, getattr(_DEFAULTS, f))) for f in fields]
+            else:
+                cells = ["defaults"]
+            s = row["scenarios"][scen]
+            cells += [_fmt(key, s["mean"], s["t90_reached"], s["n_seeds"]) for key, _ in METRICS]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
