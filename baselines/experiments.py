@@ -12,7 +12,7 @@ import argparse
 import itertools
 import json
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,8 +44,11 @@ class EpisodeRecord:
     min_obstacle_clearance: list[float] = field(default_factory=list)
     obstacle_contacts: list[int] = field(default_factory=list)
     behavior_counts: list[list[int]] = field(default_factory=list)
+    # Robot-steps per behaviour over every step (behavior_counts holds recorded steps only).
+    behavior_totals: list[int] = field(default_factory=list)
     episode_reward: float = 0.0
     inside_obstacle: int = 0
+    final_positions: np.ndarray | None = None  # world positions after the last step
 
     def append(self, metrics: dict[str, Any], behavior_counts: Sequence[int]) -> None:
         self.t.append(int(metrics["t"]))
@@ -103,11 +106,13 @@ def run_episode(
     frame_every: int = 0,
     progress: bool = False,
     positions: np.ndarray | None = None,
+    record_at: Collection[int] = (),
 ) -> tuple[EpisodeRecord, list[np.ndarray]]:
     """Run one episode of the rule policy (or ``policy_factory(env)``) and record metrics.
 
     Uses only the PettingZoo API for acting; the true positions are read for the metrics.
-    Frames are rendered every ``frame_every`` steps (0: none).
+    Metrics are recorded at the reset, every ``record_every`` steps, at the steps in
+    ``record_at`` and at the end. Frames are rendered every ``frame_every`` steps (0: none).
     """
     from baselines import BEHAVIORS, LeeChongPolicy
     from swarm_env import flocking_v0
@@ -125,6 +130,8 @@ def run_episode(
     rec = EpisodeRecord(scenario_name, p.n_robots, p.sensing_radius, seed, p.dt)
     n_behaviors = len(BEHAVIORS)
     rec.append(raw.metrics(), [0] * n_behaviors)
+    totals = np.zeros(n_behaviors, dtype=np.int64)
+    extra = set(record_at)
     frames: list[np.ndarray] = []
     if frame_every:
         frames.append(raw.render())
@@ -140,12 +147,13 @@ def run_episode(
         rec.inside_obstacle += int(raw.world.field.contains(raw.world.positions).sum())
         behavior = getattr(policy, "last_behavior", None)
         counts = (
-            np.bincount(np.asarray(behavior), minlength=n_behaviors).tolist()
+            np.bincount(np.asarray(behavior), minlength=n_behaviors)
             if behavior is not None
-            else [0] * n_behaviors
+            else np.zeros(n_behaviors, dtype=np.int64)
         )
-        if raw.t % record_every == 0 or not env.agents:
-            rec.append(raw.metrics(), counts)
+        totals += counts
+        if raw.t % record_every == 0 or raw.t in extra or not env.agents:
+            rec.append(raw.metrics(), counts.tolist())
         if frame_every and (raw.t % frame_every == 0 or not env.agents):
             colors = np.asarray(behavior) if behavior is not None else None
             caption = f"{scenario_name}  t = {raw.t * p.dt:5.1f} s   swarms: {rec.n_components[-1]}"
@@ -154,6 +162,8 @@ def run_episode(
             bar.update(1)
     if bar is not None:
         bar.close()
+    rec.behavior_totals = totals.tolist()
+    rec.final_positions = raw.world.positions.copy()
     env.close()
     return rec, frames
 

@@ -57,7 +57,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from baselines.experiments import EpisodeRecord, to_jsonable
+from baselines.experiments import run_episode, to_jsonable
 from baselines.lee_chong import BEHAVIORS, ControllerChoices, LeeChongPolicy
 from swarm_env import metrics as M
 from swarm_env.params import FlockingParams
@@ -112,39 +112,23 @@ class Task(NamedTuple):
 def run_task(task: Task) -> dict[str, Any]:
     """Run one episode of ``LeeChongPolicy(env, **task.choices)``; its scalar metrics.
 
-    Acts through the PettingZoo API as ``experiments.run_episode`` does; reads the true
-    positions for the metrics. Everything per step is vectorised over robots.
+    The episode is ``experiments.run_episode``'s (acting through the PettingZoo API,
+    metrics from the true positions), recorded every ``task.record_every`` steps and at
+    steps T/4 and 3T/4 for the speed.
     """
-    from swarm_env import flocking_v0
-
-    env = flocking_v0.parallel_env(**task.env_kwargs)
-    policy = LeeChongPolicy(env, **task.choices)
-    obs, _ = env.reset(seed=task.seed)
-    raw = env.unwrapped
-    p, w = raw.params, raw.world
-    steps = p.max_cycles
+    steps = task.env_kwargs["max_cycles"]
     marks = (steps // 4, (3 * steps) // 4)
-    progress: dict[int, float] = {}
-
-    def mark() -> None:
-        if w.t in marks:
-            progress[w.t] = M.goal_progress(w.positions, w.start_positions, w.goal_dir)
-
-    rec = EpisodeRecord(p.scenario.name, p.n_robots, p.sensing_radius, task.seed, p.dt)
-    n_beh = len(BEHAVIORS)
-    rec.append(raw.metrics(), [0] * n_beh)
-    mark()
-    behavior_steps = np.zeros(n_beh, dtype=np.int64)
-    while env.agents:
-        obs, *_ = env.step(policy(obs))
-        counts = np.bincount(np.asarray(policy.last_behavior), minlength=n_beh)
-        behavior_steps += counts
-        mark()
-        if w.t % task.record_every == 0 or not env.agents:
-            rec.append(raw.metrics(), counts.tolist())
-    env.close()
-
-    pos = w.positions
+    rec, _ = run_episode(
+        task.env_kwargs,
+        task.seed,
+        policy_factory=lambda env: LeeChongPolicy(env, **task.choices),
+        record_every=task.record_every,
+        record_at=marks,
+    )
+    p = FlockingParams.from_kwargs(**task.env_kwargs)
+    progress = dict(zip(rec.t, rec.goal_progress, strict=True))
+    pos = rec.final_positions
+    assert pos is not None
     _, labels = M.swarm_labels(pos, p.link_distance)
     i, j, _ = M.pair_distances_within(pos, ISOLATION_RADIUS * p.d_u)
     has_close = np.zeros(len(pos), dtype=bool)
@@ -159,7 +143,7 @@ def run_task(task: Task) -> dict[str, Any]:
         "row": task.row,
         "scenario": task.scenario,
         "seed": task.seed,
-        "steps": int(w.t),
+        "steps": rec.t[-1],
         "speed": float(speed),
         "nbr": rec.mean_neighbors_at_du[-1],
         "t90": int(t[reached[0]]) if len(reached) else None,
@@ -173,8 +157,8 @@ def run_task(task: Task) -> dict[str, Any]:
         "final_distance_matrix_error": rec.distance_matrix_error[-1],
         "min_pair_distance": float(np.min(rec.min_pair_distance)),
         "behavior_share": {
-            name: float(c) / max(1, int(behavior_steps.sum()))
-            for name, c in zip(BEHAVIORS, behavior_steps)
+            name: c / max(1, sum(rec.behavior_totals))
+            for name, c in zip(BEHAVIORS, rec.behavior_totals, strict=True)
         },
     }
 
