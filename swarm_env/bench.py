@@ -106,32 +106,49 @@ def bench_env_step(
 
 
 def bench_split(n_robots: int, scenario: str, target_s: float, repeats: int) -> dict[str, Any]:
-    """Where a step's time goes: sensing, dynamics, reward, metrics, and the rest (the
-    PettingZoo adapter: dicts, validation, infos), each timed alone on one state."""
+    """Where a step's time goes, each part timed alone on one state with the code
+    ``step()`` runs: sensing, dynamics (obstacle pushes and cuts), reward, the PettingZoo
+    adapter (action validation, the five per-agent dicts), and ``metrics()`` (not in a
+    step); ``step_ms`` is whole steps as the env evolves, and ``other_ms`` what the parts
+    do not account for (the rest of the step's glue, and the state moving on)."""
     from swarm_env import flocking_v0, rewards
 
     env = flocking_v0.parallel_env(n_robots=n_robots, scenario=scenario, max_cycles=10**9)
     env.reset(seed=0)
-    world = env.unwrapped.world
+    raw = env.unwrapped
+    world = raw.world
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, (n_robots, 2))
     for _ in range(20):  # leave the start square's special spacing
         env.step(dict(zip(env.agents, actions)))
+    action_dict = dict(zip(env.agents, actions))
     disp = world.to_world(actions)
+    result = world.step(actions)  # one more step, to have a result for the adapter
 
     def dynamics() -> None:
+        world.to_world(actions)
         world.field.update(world.t)
-        start, _ = world.field.push_out(world.positions, world.margin)
-        world.field.cut_motion(start, start + disp, world.margin)
+        world.move(disp)
 
-    contacts = np.zeros(n_robots, dtype=bool)
+    def adapter() -> None:
+        raw.actions_to_array(action_dict)
+        raw._outputs(result, False)
+
     parts = {
         "sensing": world.observe,
         "dynamics": dynamics,
-        "reward": lambda: rewards.reward_terms(
-            world.positions, disp, contacts, world.neighbors, world.goal_dir, world.params
+        "reward": lambda: rewards.total_reward(
+            rewards.reward_terms(
+                world.positions,
+                disp,
+                result.contacts,
+                world.neighbors,
+                world.goal_dir,
+                world.params,
+            )
         ),
-        "metrics": env.unwrapped.metrics,
+        "adapter": adapter,
+        "metrics": raw.metrics,
     }
     out: dict[str, Any] = {"bench": "split", "scenario": scenario, "n_robots": n_robots}
     for name, fn in parts.items():
@@ -139,8 +156,8 @@ def bench_split(n_robots: int, scenario: str, target_s: float, repeats: int) -> 
     bank = [dict(zip(env.agents, rng.uniform(-1, 1, (n_robots, 2)))) for _ in range(16)]
     total = 1e3 * timed(cycling(env.step, bank), target_s / 2, repeats)[0]
     out["step_ms"] = round(total, 4)
-    inner = out["sensing_ms"] + out["dynamics_ms"] + out["reward_ms"]
-    out["adapter_ms"] = round(max(total - inner, 0.0), 4)
+    parts_ms = sum(out[f"{name}_ms"] for name in ("sensing", "dynamics", "reward", "adapter"))
+    out["other_ms"] = round(total - parts_ms, 4)
     return out
 
 
@@ -403,15 +420,18 @@ def markdown_report(rows: list[dict[str, Any]], meta: dict[str, Any], command: s
         out += [
             "### Where a step's time goes (ms; random actions)",
             "",
-            "| scenario | N | sensing | dynamics | reward | rest: adapter, dicts, infos "
-            "| step total | metrics() (not in step) |",
-            "|---|---|---|---|---|---|---|---|",
+            "Each part timed alone on one state; `step()` timed as the env evolves; 'other' is"
+            " the step minus the parts (glue, and the state moving on; can be negative).",
+            "",
+            "| scenario | N | sensing | dynamics | reward | PettingZoo adapter: checks, dicts, "
+            "infos | other | step total | metrics() (not in step) |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for r in splits:
             out.append(
                 f"| {r['scenario']} | {r['n_robots']:,} | {r['sensing_ms']:.3f} | "
                 f"{r['dynamics_ms']:.3f} | {r['reward_ms']:.3f} | {r['adapter_ms']:.3f} | "
-                f"{r['step_ms']:.3f} | {r['metrics_ms']:.3f} |"
+                f"{r['other_ms']:.3f} | {r['step_ms']:.3f} | {r['metrics_ms']:.3f} |"
             )
         out.append("")
     pol = [r for r in rows if r.get("bench") == "policy"]

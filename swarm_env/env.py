@@ -12,7 +12,7 @@ from pettingzoo import ParallelEnv
 from swarm_env import metrics as metrics_lib
 from swarm_env.params import FlockingParams
 from swarm_env.rewards import TERMS
-from swarm_env.world import FlockingWorld
+from swarm_env.world import FlockingWorld, StepResult
 
 INFO_KEYS = ("distance_matrix", "goal_progress", "obstacle_contact", "safety", "isolation")
 assert INFO_KEYS == TERMS, "FlockingEnv._infos must list rewards.TERMS in order"
@@ -168,21 +168,34 @@ class FlockingEnv(ParallelEnv):
     ]:
         if self._needs_reset:
             raise RuntimeError("step() called before reset() or after the episode ended")
-        batch = self.actions_to_array(actions)
-        result = self.world.step(batch)
-        agents = self.agents
+        result = self.world.step(self.actions_to_array(actions))
         truncated = self.world.t >= self.params.max_cycles
-        obs = dict(zip(agents, result.observations))
-        rewards = dict(zip(agents, result.rewards.tolist()))
-        terminations = dict.fromkeys(agents, False)
-        truncations = dict.fromkeys(agents, truncated)
-        infos = self._infos(result.terms, result.contacts)
+        obs, rewards, terminations, truncations, infos = self._outputs(result, truncated)
         if truncated:
             self.agents = []
             self._needs_reset = True
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terminations, truncations, infos
+
+    def _outputs(
+        self, result: StepResult, truncated: bool
+    ) -> tuple[
+        dict[str, np.ndarray],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        """The world's step result as PettingZoo's five per-agent dicts."""
+        agents = self.agents
+        return (
+            dict(zip(agents, result.observations)),
+            dict(zip(agents, result.rewards.tolist())),
+            dict.fromkeys(agents, False),
+            dict.fromkeys(agents, truncated),
+            self._infos(result.terms, result.contacts),
+        )
 
     def _infos(self, terms: dict[str, np.ndarray], contacts: np.ndarray) -> dict[str, dict]:
         """Per-agent infos: every reward term and the contact flag.

@@ -143,6 +143,19 @@ class FlockingWorld:
         out[:, 0], out[:, 1] = to_frame(a[:, 0] * scale, a[:, 1] * scale, self._cos, -self._sin)
         return out
 
+    def move(self, displacement: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Where the robots go for world ``displacement`` (N, 2) against the obstacles as they
+        stand now (step 3); changes nothing. Returns (start, end, contacts): start is after
+        moving obstacles pushed robots out, end after cutting the moves at the obstacles."""
+        if self.field.has_moving:
+            start, pushed = self.field.push_out(self.positions, self.margin)
+        else:
+            # Static obstacles: robots start outside (validated) and cut_motion keeps them
+            # there, so push_out would find nothing (tests check both over long rollouts).
+            start, pushed = self.positions, np.zeros(self.n_robots, dtype=bool)
+        end, cut = self.field.cut_motion(start, start + displacement, self.margin)
+        return start, end, pushed | cut
+
     def step(self, actions: np.ndarray) -> StepResult:
         """Advance one cycle with validated (N, 2) finite actions."""
         displacement = self.to_world(actions)
@@ -154,14 +167,7 @@ class FlockingWorld:
 
         self.t += 1
         self.field.update(self.t)
-        if self.field.has_moving:
-            start, pushed = self.field.push_out(self.positions, self.margin)
-        else:
-            # Static obstacles: robots start outside (validated) and cut_motion keeps them
-            # there, so push_out would find nothing (tests check both over long rollouts).
-            start, pushed = self.positions, np.zeros(self.n_robots, dtype=bool)
-        end, cut = self.field.cut_motion(start, start + displacement, self.margin)
-        contacts = pushed | cut
+        start, end, contacts = self.move(displacement)
         self.contact_count += int(contacts.sum())
         self.last_displacement = end - start
         self.positions = end

@@ -163,3 +163,10 @@ def test_step_wait_timer_counts_the_steps_sb3_makes(route: str) -> None:
     assert len(calls) == 7  # every step went through the timed wrapper, once
     assert total[0] > 0.0
     assert obs.shape == (4, venv.observation_space.shape[0])
+
+
+def test_split_parts_and_the_rest_add_up_to_the_step() -> None:
+    row = bench.bench_split(6, "fig7", target_s=0.02, repeats=1)
+    parts = ("sensing_ms", "dynamics_ms", "reward_ms", "adapter_ms")
+    assert all(row[k] > 0 for k in (*parts, "metrics_ms", "step_ms"))
+    assert row["other_ms"] == pytest.approx(row["step_ms"] - sum(row[k] for k in parts), abs=2e-4)

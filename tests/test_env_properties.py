@@ -292,3 +292,20 @@ def test_render_view_grows_to_show_robots_that_left_the_scenario_area() -> None:
     assert by1 >= y1 + 50 and by0 <= y0 and bx0 <= x0 and bx1 >= x1
     env.reset(options={"positions": np.vstack([far[:2], [0.0, 2.0]])})
     assert env.unwrapped.render_spec().bounds == (x0, x1, y0, y1)
+
+
+def test_world_move_changes_nothing_and_is_what_step_does() -> None:
+    env = flocking_v0.parallel_env(n_robots=30, scenario="fig9", max_cycles=100)
+    env.reset(seed=3)
+    world = env.unwrapped.world
+    rng = np.random.default_rng(0)
+    for _ in range(40):  # the patrolling obstacle moves meanwhile
+        actions = rng.uniform(-1, 1, (30, 2))
+        before = world.positions.copy()
+        world.field.update(world.t + 1)
+        start, end, contacts = world.move(world.to_world(actions))
+        np.testing.assert_array_equal(world.positions, before)  # move() changes nothing
+        result = world.step(actions)
+        np.testing.assert_array_equal(result.contacts, contacts)
+        np.testing.assert_array_equal(world.positions, end)
+        np.testing.assert_array_equal(world.last_displacement, end - start)
