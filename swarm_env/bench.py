@@ -260,12 +260,19 @@ def time_step_wait(venv: Any) -> list[float]:
 
 
 def time_ppo_learn(
-    make_env: Callable[[], Any], n_envs: int, total_timesteps: int, repeats: int, seed: int
+    make_env: Callable[[], Any],
+    n_envs: int,
+    total_timesteps: int,
+    repeats: int,
+    seed: int,
+    n_steps: int = 2048,
+    batch_size: int = 64,
 ) -> dict[str, Any]:
-    """Wall and rollout times of ``repeats`` fresh PPO ``learn()`` runs with SB3's defaults
-    (after a short warm-up run), as the result fields of a PPO measurement; ``env_s`` is the
-    part of the rollout spent in the VecEnv's ``step_wait`` (auto-resets included), the rest
-    of the rollout being SB3's own per-step work."""
+    """Wall and rollout times of ``repeats`` fresh PPO ``learn()`` runs (after a short
+    warm-up run), as the result fields of a PPO measurement; SB3's defaults but for
+    ``n_steps`` and ``batch_size`` (SB3's own defaults: 2048 and 64). ``env_s`` is the part
+    of the rollout spent in the VecEnv's ``step_wait`` (auto-resets included), the rest of
+    the rollout being SB3's own per-step work."""
     from stable_baselines3 import PPO
 
     PPO("MlpPolicy", make_env(), n_steps=64, seed=seed, device="cpu").learn(64 * n_envs * 2)
@@ -273,7 +280,15 @@ def time_ppo_learn(
     for _ in range(repeats):
         venv = make_env()
         env_s = time_step_wait(venv)
-        model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0)
+        model = PPO(
+            "MlpPolicy",
+            venv,
+            n_steps=n_steps,
+            batch_size=batch_size,
+            seed=seed,
+            device="cpu",
+            verbose=0,
+        )
         timer = rollout_timer()
         t0 = time.perf_counter()
         model.learn(total_timesteps=total_timesteps, callback=timer)
@@ -282,6 +297,8 @@ def time_ppo_learn(
         envs.append(env_s[0])
         counts.append(model.num_timesteps)
     return {
+        "n_steps": n_steps,
+        "batch_size": batch_size,
         "env_s": [round(x, 3) for x in envs],
         "sb3_timesteps": counts[0],
         "wall_s": [round(x, 3) for x in walls],
@@ -291,9 +308,12 @@ def time_ppo_learn(
     }
 
 
-def bench_ppo(n_robots: int, total_timesteps: int, repeats: int) -> dict[str, Any]:
-    """PPO ``learn()`` timesteps/s (SB3's count: one per robot per step), SB3 defaults, one
-    world of ``n_robots`` (= that many SB3 sub-envs), as the SuperSuit peer figure."""
+def bench_ppo(
+    n_robots: int, total_timesteps: int, repeats: int, n_steps: int = 2048, batch_size: int = 64
+) -> dict[str, Any]:
+    """PPO ``learn()`` timesteps/s (SB3's count: one per robot per step), SB3 defaults but
+    for ``n_steps`` and ``batch_size``, one world of ``n_robots`` (= that many SB3 sub-envs),
+    as the SuperSuit peer figure."""
     import torch
 
     from training.vec_env import FlockingVecEnv
@@ -308,7 +328,7 @@ def bench_ppo(n_robots: int, total_timesteps: int, repeats: int) -> dict[str, An
         "scenario": "fig7",
         "n_robots": n_robots,
         "max_cycles": 25,
-        **time_ppo_learn(make, n_robots, total_timesteps, repeats, seed=0),
+        **time_ppo_learn(make, n_robots, total_timesteps, repeats, 0, n_steps, batch_size),
         "torch_threads": 1,
     }
 
@@ -335,6 +355,7 @@ def in_subprocess(spec: dict[str, Any], python: str | None = None) -> dict[str, 
         cmd += ["--n", str(spec["n"]), "--repeats", str(spec["repeats"])]
         if "timesteps" in spec:
             cmd += ["--timesteps", str(spec["timesteps"])]
+            cmd += ["--n-steps", str(spec["n_steps"]), "--batch-size", str(spec["batch_size"])]
         else:
             cmd += ["--target-s", str(spec["target_s"])]
     else:
@@ -376,7 +397,8 @@ def merge_ppo_repeats(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         }
     if "ppo" in merged and "peer_ppo" in merged:
         ours, peer = merged["ppo"], merged["peer_ppo"]
-        if ours["sb3_timesteps"] == peer["sb3_timesteps"]:
+        same = ("sb3_timesteps", "n_steps", "batch_size")
+        if all(ours.get(k) == peer.get(k) for k in same):
             ours["pair_ratios"] = [
                 round(p / o, 3) for o, p in zip(ours["wall_s"], peer["wall_s"], strict=False)
             ]
@@ -384,6 +406,14 @@ def merge_ppo_repeats(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 # ---- report ---------------------------------------------------------------------------------
+def ppo_setting(row: dict[str, Any]) -> str:
+    """The PPO hyper-parameters of a row, as the table heading states them."""
+    n_steps, batch = row.get("n_steps", 2048), row.get("batch_size", 64)
+    if (n_steps, batch) == (2048, 64):
+        return "SB3 defaults: n_steps 2048 per sub-env, batch 64, 10 epochs"
+    return f"SB3 defaults but n_steps {n_steps} per sub-env and batch {batch}; 10 epochs"
+
+
 def fmt_rate(x: float) -> str:
     return f"{x:,.0f}" if x >= 100 else f"{x:,.2f}"
 
@@ -462,8 +492,7 @@ def markdown_report(rows: list[dict[str, Any]], meta: dict[str, Any], command: s
     ppo = [r for r in rows if r.get("bench") in ("ppo", "peer_ppo")]
     if ppo:
         out += [
-            "### PPO `learn()` (SB3 defaults: n_steps 2048 per sub-env, batch 64, 10 epochs;"
-            " 1 torch thread)",
+            f"### PPO `learn()` ({ppo_setting(ppo[0])}; 1 torch thread)",
             "",
             "Medians over the runs; the rollout is split into the VecEnv's `step_wait` and SB3's"
             " own per-step work, and the rest of `learn()` is the gradient phase.",
@@ -524,7 +553,9 @@ def ratio_lines(rows: list[dict[str, Any]]) -> list[str]:
             )
     a = find(bench="ppo")
     b = find(bench="peer_ppo")
-    if a and b:
+    if a and b and any(a.get(k) != b.get(k) for k in ("n_steps", "batch_size")):
+        lines.append("- PPO learn(): not compared, the two ran with different hyper-parameters")
+    elif a and b:
         pairs = a.get("pair_ratios")
         each = (
             f"; each pair run back to back: {', '.join(f'{x:.2f}' for x in pairs)}" if pairs else ""
@@ -602,6 +633,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="VecEnv routes to time: ours, and the PettingZoo tutorial route via SuperSuit",
     )
     p.add_argument("--ppo-timesteps", type=int, default=20000, help="0 skips PPO")
+    p.add_argument(
+        "--ppo-n-steps", type=int, default=2048, help="PPO n_steps per sub-env (SB3's default)"
+    )
+    p.add_argument("--ppo-batch-size", type=int, default=64, help="PPO batch (SB3's default)")
     p.add_argument("--peers", action="store_true", help="time VMAS and MPE2 in this run too")
     p.add_argument(
         "--peers-python",
@@ -658,9 +693,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     if "ppo" in parts and args.ppo_timesteps:
         # One learn() per subprocess, ours and the peer's in turn, so a slow spell of the
         # machine hits both alike; merge_ppo_repeats gathers them afterwards.
-        ppo_ours = dict(kind="ppo", n_robots=10, total_timesteps=args.ppo_timesteps, repeats=1)
+        hyper = dict(n_steps=args.ppo_n_steps, batch_size=args.ppo_batch_size)
+        ppo_ours = dict(
+            kind="ppo", n_robots=10, total_timesteps=args.ppo_timesteps, repeats=1, **hyper
+        )
         ppo_peer = dict(
-            kind="peer", peer="sb3_supersuit_mpe2", n=10, timesteps=args.ppo_timesteps, repeats=1
+            kind="peer",
+            peer="sb3_supersuit_mpe2",
+            n=10,
+            timesteps=args.ppo_timesteps,
+            repeats=1,
+            **hyper,
         )
         for _ in range(r):
             specs.append(ppo_ours)

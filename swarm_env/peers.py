@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from importlib.metadata import version
 from typing import Any
 
@@ -67,7 +67,9 @@ def bench_mpe2_spread(n: int, target_s: float, repeats: int, seed: int = 0) -> d
     }
 
 
-def bench_sb3_supersuit_mpe2(n: int, timesteps: int, repeats: int, seed: int = 0) -> dict[str, Any]:
+def bench_sb3_supersuit_mpe2(
+    n: int, timesteps: int, repeats: int, seed: int = 0, n_steps: int = 2048, batch_size: int = 64
+) -> dict[str, Any]:
     """PPO ``learn()`` through SuperSuit on MPE2 simple_spread (the PettingZoo tutorial
     route), SB3 defaults, one torch thread, as ``bench --ppo`` times ours. SuperSuit's
     ``ConcatVecEnv`` has no ``seed``, so PPO(seed=...) fails; like the project's peer script
@@ -96,12 +98,12 @@ def bench_sb3_supersuit_mpe2(n: int, timesteps: int, repeats: int, seed: int = 0
         "bench": "peer_ppo",
         "what": "SuperSuit + MPE2 simple_spread",
         "n_robots": n,
-        **time_ppo_learn(make, n, timesteps, repeats, seed),
+        **time_ppo_learn(make, n, timesteps, repeats, seed, n_steps, batch_size),
         "torch_threads": 1,
     }
 
 
-PEERS = {
+PEERS: dict[str, Callable[..., dict[str, Any]]] = {
     "vmas_flocking": bench_vmas_flocking,
     "mpe2_simple_spread": bench_mpe2_spread,
     "sb3_supersuit_mpe2": bench_sb3_supersuit_mpe2,
@@ -115,10 +117,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--target-s", type=float, default=1.5)
     p.add_argument("--timesteps", type=int, default=20000, help="PPO peer only")
+    p.add_argument("--n-steps", type=int, default=2048, help="PPO peer only")
+    p.add_argument("--batch-size", type=int, default=64, help="PPO peer only")
     args = p.parse_args(argv)
     try:
         if args.peer == "sb3_supersuit_mpe2":
-            out = bench_sb3_supersuit_mpe2(args.n, args.timesteps, args.repeats)
+            out = bench_sb3_supersuit_mpe2(
+                args.n,
+                args.timesteps,
+                args.repeats,
+                n_steps=args.n_steps,
+                batch_size=args.batch_size,
+            )
         else:
             out = PEERS[args.peer](args.n, args.target_s, args.repeats)
     except ImportError as e:

@@ -52,6 +52,14 @@ def test_ppo_repeats_are_pooled_in_the_order_run() -> None:
     assert "1.50, 1.43, 1.00" in lines
 
 
+def test_ppo_runs_with_other_hyper_parameters_are_not_compared() -> None:
+    ours = {**ppo_row("ppo", 8.0, 1.5), "n_steps": 512, "batch_size": 1024}
+    peer = {**ppo_row("peer_ppo", 12.0, 5.0), "n_steps": 2048, "batch_size": 64}
+    merged = bench.merge_ppo_repeats([ours, peer])
+    assert all("pair_ratios" not in r for r in merged)
+    assert any("not compared" in line for line in bench.ratio_lines(merged))
+
+
 def test_ppo_runs_of_different_lengths_are_refused() -> None:
     rows = [ppo_row("ppo", 8.0, 1.5), ppo_row("ppo", 8.0, 1.5, timesteps=4096)]
     with pytest.raises(ValueError, match="timestep count"):
