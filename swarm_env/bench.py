@@ -418,6 +418,16 @@ def fmt_rate(x: float) -> str:
     return f"{x:,.0f}" if x >= 100 else f"{x:,.2f}"
 
 
+def md_section(
+    title: str, header: Sequence[str], lines: Sequence[str], note: str | None = None
+) -> list[str]:
+    """A "### title" heading, an optional note, and a table of ``lines`` under ``header``."""
+    out = [f"### {title}", ""]
+    if note:
+        out += [note, ""]
+    return [*out, "| " + " | ".join(header) + " |", "|" + "---|" * len(header), *lines, ""]
+
+
 def markdown_report(rows: list[dict[str, Any]], meta: dict[str, Any], command: str) -> str:
     """The tables, as printed to the terminal and pasted into docs/performance.md."""
     out = [
@@ -429,103 +439,111 @@ def markdown_report(rows: list[dict[str, Any]], meta: dict[str, Any], command: s
     ]
     errors = [r for r in rows if "error" in r or "skipped" in r]
     rows = [r for r in rows if r not in errors]  # failed measurements are listed at the end
+    med = statistics.median
     steps = [r for r in rows if r.get("bench") == "env_step"]
     if steps:
-        out += [
-            "### `step()` throughput (PettingZoo API, one env)",
-            "",
-            "| scenario | actions | N | ms/step | env-steps/s | robot-steps/s | "
-            "µs per robot-step | peak RSS (MB) |",
-            "|---|---|---|---|---|---|---|---|",
-        ]
-        for r in steps:
-            out.append(
+        out += md_section(
+            "`step()` throughput (PettingZoo API, one env)",
+            [
+                "scenario",
+                "actions",
+                "N",
+                "ms/step",
+                "env-steps/s",
+                "robot-steps/s",
+                "µs per robot-step",
+                "peak RSS (MB)",
+            ],
+            [
                 f"| {r['scenario']} | {r['policy']} | {r['n_robots']:,} | {r['ms_per_step']:.3f} "
                 f"| {fmt_rate(r['env_steps_per_s'])} | {fmt_rate(r['robot_steps_per_s'])} | "
                 f"{1e3 * r['ms_per_step'] / r['n_robots']:.2f} | {r['peak_rss_mb']:.0f} |"
-            )
-        out.append("")
+                for r in steps
+            ],
+        )
     splits = [r for r in rows if r.get("bench") == "split"]
     if splits:
-        out += [
-            "### Where a step's time goes (ms; random actions)",
-            "",
-            "Each part timed alone on one state; `step()` timed as the env evolves; 'other' is"
-            " the step minus the parts (glue, and the state moving on; can be negative).",
-            "",
-            "| scenario | N | sensing | dynamics | reward | PettingZoo adapter: checks, dicts, "
-            "infos | other | step total | metrics() (not in step) |",
-            "|---|---|---|---|---|---|---|---|---|",
-        ]
-        for r in splits:
-            out.append(
+        out += md_section(
+            "Where a step's time goes (ms; random actions)",
+            [
+                "scenario",
+                "N",
+                "sensing",
+                "dynamics",
+                "reward",
+                "PettingZoo adapter: checks, dicts, infos",
+                "other",
+                "step total",
+                "metrics() (not in step)",
+            ],
+            [
                 f"| {r['scenario']} | {r['n_robots']:,} | {r['sensing_ms']:.3f} | "
                 f"{r['dynamics_ms']:.3f} | {r['reward_ms']:.3f} | {r['adapter_ms']:.3f} | "
                 f"{r['other_ms']:.3f} | {r['step_ms']:.3f} | {r['metrics_ms']:.3f} |"
-            )
-        out.append("")
+                for r in splits
+            ],
+            note="Each part timed alone on one state; `step()` timed as the env evolves; 'other'"
+            " is the step minus the parts (glue, and the state moving on; can be negative).",
+        )
     pol = [r for r in rows if r.get("bench") == "policy"]
     if pol:
-        out += [
-            "### The rule policy's own cost (`LeeChongPolicy.act` on one batch)",
-            "",
-            "| scenario | N | ms per act |",
-            "|---|---|---|",
-        ]
-        out += [f"| {r['scenario']} | {r['n_robots']:,} | {r['ms_per_act']:.3f} |" for r in pol]
-        out.append("")
+        out += md_section(
+            "The rule policy's own cost (`LeeChongPolicy.act` on one batch)",
+            ["scenario", "N", "ms per act"],
+            [f"| {r['scenario']} | {r['n_robots']:,} | {r['ms_per_act']:.3f} |" for r in pol],
+        )
     vec = [r for r in rows if r.get("bench") == "vecenv"]
     if vec:
-        out += [
-            "### SB3 VecEnv collection (random actions, fig7)",
-            "",
-            "| route | worlds | robots each | SB3 envs | ms/step | robot-steps/s |",
-            "|---|---|---|---|---|---|",
-        ]
         route_name = {"native": "FlockingVecEnv", "supersuit": "SuperSuit (tutorial route)"}
-        out += [
-            f"| {route_name[r.get('route', 'native')]} | {r['n_worlds']} | {r['n_robots']} | "
-            f"{r['num_envs']} | {r['ms_per_step']:.3f} | {fmt_rate(r['robot_steps_per_s'])} |"
-            for r in vec
-        ]
-        out.append("")
+        out += md_section(
+            "SB3 VecEnv collection (random actions, fig7)",
+            ["route", "worlds", "robots each", "SB3 envs", "ms/step", "robot-steps/s"],
+            [
+                f"| {route_name[r.get('route', 'native')]} | {r['n_worlds']} | {r['n_robots']} | "
+                f"{r['num_envs']} | {r['ms_per_step']:.3f} | {fmt_rate(r['robot_steps_per_s'])} |"
+                for r in vec
+            ],
+        )
     ppo = [r for r in rows if r.get("bench") in ("ppo", "peer_ppo")]
     if ppo:
-        out += [
-            f"### PPO `learn()` ({ppo_setting(ppo[0])}; 1 torch thread)",
-            "",
-            "Medians over the runs; the rollout is split into the VecEnv's `step_wait` and SB3's"
-            " own per-step work, and the rest of `learn()` is the gradient phase.",
-            "",
-            "| what | N | timesteps | wall (s) | rollout (s) | env in rollout (s) "
-            "| rest: gradient phase (s) | timesteps/s | rollout only: timesteps/s |",
-            "|---|---|---|---|---|---|---|---|---|",
-        ]
+        lines = []
         for r in ppo:
             name = "swarm_env FlockingVecEnv" if r["bench"] == "ppo" else r.get("what", "peer")
-            med = statistics.median
             env_s = f"{med(r['env_s']):.2f}" if r.get("env_s") else "–"
             grad = med(w - x for w, x in zip(r["wall_s"], r["rollout_s"], strict=True))
-            out.append(
+            lines.append(
                 f"| {name} | {r['n_robots']} | {r['sb3_timesteps']:,} | {med(r['wall_s']):.2f} "
                 f"| {med(r['rollout_s']):.2f} | {env_s} | {grad:.2f} | "
                 f"{fmt_rate(r['timesteps_per_s'])} | {fmt_rate(r['rollout_timesteps_per_s'])} |"
             )
-        out.append("")
+        out += md_section(
+            f"PPO `learn()` ({ppo_setting(ppo[0])}; 1 torch thread)",
+            [
+                "what",
+                "N",
+                "timesteps",
+                "wall (s)",
+                "rollout (s)",
+                "env in rollout (s)",
+                "rest: gradient phase (s)",
+                "timesteps/s",
+                "rollout only: timesteps/s",
+            ],
+            lines,
+            note="Medians over the runs; the rollout is split into the VecEnv's `step_wait` and"
+            " SB3's own per-step work, and the rest of `learn()` is the gradient phase.",
+        )
     peers = [r for r in rows if r.get("bench") == "peer" and "env_steps_per_s" in r]
     if peers:
-        out += [
-            "### Peers, same run (random actions, one env)",
-            "",
-            "| peer | N | ms/step | env-steps/s | robot-steps/s |",
-            "|---|---|---|---|---|",
-        ]
-        out += [
-            f"| {r['peer']} {r.get('version', '')} | {r['n_robots']} | {r['ms_per_step']:.2f} "
-            f"| {fmt_rate(r['env_steps_per_s'])} | {fmt_rate(r['robot_steps_per_s'])} |"
-            for r in peers
-        ]
-        out.append("")
+        out += md_section(
+            "Peers, same run (random actions, one env)",
+            ["peer", "N", "ms/step", "env-steps/s", "robot-steps/s"],
+            [
+                f"| {r['peer']} {r.get('version', '')} | {r['n_robots']} | {r['ms_per_step']:.2f} "
+                f"| {fmt_rate(r['env_steps_per_s'])} | {fmt_rate(r['robot_steps_per_s'])} |"
+                for r in peers
+            ],
+        )
     out += ratio_lines(rows)
     for r in errors:
         out.append(f"- not measured: {r.get('spec', r)}: {r.get('error', r.get('skipped'))}")

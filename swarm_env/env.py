@@ -14,6 +14,15 @@ from swarm_env.params import FlockingParams
 from swarm_env.rewards import TERMS
 from swarm_env.world import FlockingWorld, StepResult
 
+# What ParallelEnv.step returns: observations, rewards, terminations, truncations, infos.
+StepDicts = tuple[
+    dict[str, np.ndarray],
+    dict[str, float],
+    dict[str, bool],
+    dict[str, bool],
+    dict[str, dict[str, Any]],
+]
+
 INFO_KEYS = ("distance_matrix", "goal_progress", "obstacle_contact", "safety", "isolation")
 assert INFO_KEYS == TERMS, "FlockingEnv._infos must list rewards.TERMS in order"
 
@@ -157,15 +166,7 @@ class FlockingEnv(ParallelEnv):
             self.render()
         return dict(zip(self.agents, obs)), {a: {} for a in self.agents}
 
-    def step(
-        self, actions: dict[str, Any]
-    ) -> tuple[
-        dict[str, np.ndarray],
-        dict[str, float],
-        dict[str, bool],
-        dict[str, bool],
-        dict[str, dict[str, Any]],
-    ]:
+    def step(self, actions: dict[str, Any]) -> StepDicts:
         if self._needs_reset:
             raise RuntimeError("step() called before reset() or after the episode ended")
         result = self.world.step(self.actions_to_array(actions))
@@ -178,15 +179,7 @@ class FlockingEnv(ParallelEnv):
             self.render()
         return obs, rewards, terminations, truncations, infos
 
-    def _outputs(
-        self, result: StepResult, truncated: bool
-    ) -> tuple[
-        dict[str, np.ndarray],
-        dict[str, float],
-        dict[str, bool],
-        dict[str, bool],
-        dict[str, dict[str, Any]],
-    ]:
+    def _outputs(self, result: StepResult, truncated: bool) -> StepDicts:
         """The world's step result as PettingZoo's five per-agent dicts."""
         agents = self.agents
         return (
