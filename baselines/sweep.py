@@ -97,6 +97,12 @@ DEFINITIONS = (
 )
 
 
+def definitions(env_kw: dict[str, Any]) -> str:
+    """``DEFINITIONS`` with the d_u tolerance the episodes actually used."""
+    tol = env_kw.get("du_tolerance", FlockingParams().du_tolerance)
+    return DEFINITIONS.replace("d_u ± 0.1 d_u", f"d_u ± {tol:g} d_u")
+
+
 # ---- one episode ---------------------------------------------------------------------------
 class Task(NamedTuple):
     """One episode of the sweep: grid row, scenario and seed, and everything to run it."""
@@ -341,7 +347,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         out.write_text(md)
         doc = {
             "command": command,
-            "definitions": DEFINITIONS,
+            "definitions": definitions(env_kw),
             "settings": {
                 "scenarios": args.scenarios,
                 "seeds": args.seeds,
@@ -482,7 +488,7 @@ def render(
         f"their defaults); {args.n_robots} robots, env {env_text}; seeds "
         f"{' '.join(map(str, args.seeds))}; values are means over seeds. Metrics are "
         f"recorded every {args.record_every} steps and at the end (t90 has that "
-        f"resolution). {DEFINITIONS}.",
+        f"resolution). {definitions(env_kw)}.",
     ]
     header_fields = list(fields) or ["choices"]
     for scen in args.scenarios:

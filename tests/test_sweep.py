@@ -178,3 +178,9 @@ def test_t90_is_shown_with_the_seeds_that_reach_it() -> None:
     assert S._fmt("t90", res["mean"], 2, 3) == "860 (2/3)"
     assert S._fmt("t90", {"t90": None}, 0, 3) == "never"
     assert S._fmt("arrived", {"arrived": 1.0}, 0, 3) == "100 %"
+
+
+def test_the_header_states_the_tolerance_the_episodes_used(tmp_path: Path) -> None:
+    doc = _run(tmp_path, *TINY, "--scenarios", "open", "--env", "du_tolerance=0.2", name="tol")
+    assert "d_u ± 0.2 d_u" in doc["definitions"]
+    assert "d_u ± 0.2 d_u" in (tmp_path / "tol.md").read_text()
