@@ -7,10 +7,13 @@ and an ``ObstacleField`` holds all obstacles at one instant as flat edge arrays,
 per-step queries (lidar, motion cutting, push-out, containment, clearance) run as numpy array
 operations over (robot, edge) pairs with no Python loop over robots or rays.
 
-Every query first culls with axis-aligned bounding boxes: an (N, P) robot-by-obstacle box
-test, expanded to a sparse list of (robot, edge) pairs, refined per edge, and reduced back
-per robot with ``np.minimum.reduceat``/``np.add.reduceat`` over the pairs (which stay sorted
-by robot). Robots far from every obstacle cost only the box test.
+Every query first culls with axis-aligned bounding boxes: a (P, N) obstacle-by-robot box
+test, expanded to a list of (robot, edge) pairs, refined per edge, and reduced back per
+robot over the pairs (which stay sorted by robot). Robots far from every obstacle cost only
+the box test. At the sizes used for training (10-100 robots) numpy's per-call overhead
+dominates, so the kernels keep the number of numpy calls down: boxes and other per-field
+constants are computed once per field position, not per call, and small inputs take
+dense paths with fewer calls that give the same pairs in the same order.
 
 Conventions: polygons are stored counter-clockwise, so the interior lies to the left of
 each edge ``a -> b`` and the outward normal is ``(e_y, -e_x) / |e|`` with ``e = b - a``.
@@ -40,6 +43,13 @@ _EDGE_PARAM_SLACK = 1e-9
 _BOUNDARY_EPS = 1e-10
 # Rounds of ``push_out``: a point pushed out of one obstacle may land in another.
 _PUSH_ITERATIONS = 4
+# Up to this many (robot, edge) combinations, lidar lists its candidate pairs from a dense
+# (edge, robot) mask instead of expanding sparse (robot, obstacle) pairs; and lidar's
+# per-robot minimum uses a dense stack of up to this many float64s (_min_per_robot). At
+# 10-100 robots numpy's per-call overhead, not the array size, is the cost. The results
+# are the same either way.
+_DENSE_PAIRS = 4096
+_DENSE_STACK = 32768
 
 
 # ------------------------------------------------------------------------------------------
@@ -262,6 +272,31 @@ def _segment_min_rows(values: FloatArray, sorted_ids: IntArray) -> tuple[IntArra
     return starts, result
 
 
+def _min_per_robot(values: FloatArray, robot: IntArray, n: int, cap: float) -> FloatArray:
+    """(n, L): row i is min(cap, the minimum of the rows of `values` (Q, L) belonging to
+    robot i), or `cap` for a robot with no rows; `robot` (Q,) is sorted. `values` must not
+    be NaN and `cap` must be > 0 (so folding `cap` in first or last gives the same bits).
+
+    Each robot has only a few rows (the edges in range that face it), so when small enough
+    the rows are scattered into a (K, n, L) stack, the k-th row of each robot in layer k and
+    inf elsewhere, and reduced over the layers (after `cap`) in one call: several numpy
+    calls cheaper than ``_segment_min_rows`` at 10-100 robots. Each robot's rows are still
+    folded in order. Larger stacks use ``_segment_min_rows``.
+    """
+    n_cols = values.shape[1]
+    # Rank of each row within its robot's run: its index minus that of the run's first row.
+    rank = np.arange(len(robot)) - np.searchsorted(robot, robot)
+    layers = int(rank.max()) + 1
+    if layers * n * n_cols <= _DENSE_STACK:
+        stack = np.full((layers, n, n_cols), np.inf)
+        stack[rank, robot] = values
+        return stack.min(axis=0, initial=cap)
+    out = np.full((n, n_cols), cap)
+    rows, first = _segment_min_rows(values, robot)
+    out[robot[rows]] = np.minimum(first, cap)
+    return out
+
+
 class ObstacleField:
     """The obstacles at one instant, as flat edge arrays for vectorised queries.
 
@@ -317,11 +352,42 @@ class ObstacleField:
         with np.errstate(divide="ignore", invalid="ignore"):
             # 1 + n.n > 0 at every reflex vertex (the turn is less than 180°).
             self._miter: FloatArray = n_sum / (1.0 + n_dot)[:, None]
+        # The per-call kernels below gather single coordinates per (robot, edge) pair: 1-D
+        # contiguous copies gather faster than columns of the (E, 2) arrays, and the values
+        # (hence every result) are the same.
+        self._ex: FloatArray = np.ascontiguousarray(self._e[:, 0])
+        self._ey: FloatArray = np.ascontiguousarray(self._e[:, 1])
+        self._neg_elen2: FloatArray = -self._elen2
+        # lidar's "origin on the outer side of the edge's line" tolerance, per edge.
+        self._outside_tol: FloatArray = _BOUNDARY_EPS * np.sqrt(self._elen2)
+        # Obstacle index of each edge, to lift (P, N) box tests to (E, N).
+        self._owner: IntArray = np.repeat(
+            np.arange(len(self._obstacles), dtype=np.intp), self._n_edges
+        )
+        # Edges of each obstacle as a (P, max edges) table padded with -1, for _expand; not
+        # built if padding would more than double it (one large polygon among small ones).
+        longest = int(self._n_edges.max()) if self._obstacles else 0
+        self._edge_table: IntArray | None = None
+        self._edge_table_valid: BoolArray = np.zeros((0, 0), dtype=bool)
+        if self._obstacles and len(self._obstacles) * longest <= 2 * len(base_a):
+            column = np.arange(longest, dtype=np.intp)
+            self._edge_table_valid = column < self._n_edges[:, None]
+            self._edge_table = np.where(
+                self._edge_table_valid, self._edge_start[:, None] + column, -1
+            )
         # Current endpoints and boxes (static ones never change after this).
         self._a: FloatArray = base_a.copy()
         self._b: FloatArray = base_b.copy()
         self._lo: FloatArray = base_lo.copy()
         self._hi: FloatArray = base_hi.copy()
+        # Boxes derived from the current positions, computed on first use and dropped by
+        # update() when obstacles move: obstacle boxes grown by a pad, per pad (see
+        # _grown_boxes), and cut_motion's edge boxes (see _edge_boxes).
+        self._grown: dict[float, tuple[FloatArray, FloatArray]] = {}
+        self._edge_box: tuple[FloatArray, FloatArray] | None = None
+        # lidar's ray-edge denominators for the last shared ray directions (_ray_denominators).
+        self._ray_key: tuple[tuple[int, ...], bytes] | None = None
+        self._ray_denom: FloatArray = np.zeros((0, 0))
         self._moving: tuple[int, ...] = tuple(k for k, o in enumerate(self._obstacles) if o.moving)
         self._t: int | float = 0
         self.update(0)
@@ -362,6 +428,9 @@ class ObstacleField:
             np.add(self._base_b[edges], offset, out=self._b[edges])
             self._lo[k] = self._base_lo[k] + offset
             self._hi[k] = self._base_hi[k] + offset
+        if self._moving:
+            self._grown.clear()
+            self._edge_box = None
 
     @property
     def polygons(self) -> list[FloatArray]:
@@ -388,23 +457,92 @@ class ObstacleField:
         )
 
     # ---- culling helpers -------------------------------------------------------------------
+    def _grown_boxes(self, pad: float) -> tuple[FloatArray, FloatArray]:
+        """Lower and upper corners of the obstacle boxes grown by `pad`, each (2, P, 1):
+        (axis, obstacle, 1), contiguous.
+
+        Each query grows the boxes by its own fixed pad (lidar by the sensing range,
+        cut_motion by _BOUNDARY_EPS, contains and push_out by 0), so the grown boxes are
+        computed once per pad and obstacle position (``update`` drops them when obstacles
+        move) instead of on every call, where they were a large part of the cost at 10 robots.
+        """
+        grown = self._grown.get(pad)
+        if grown is None:
+            if len(self._grown) >= 8:  # a caller varying the pad must not grow this forever
+                self._grown.clear()
+            grown = (
+                np.ascontiguousarray((self._lo - pad).T)[:, :, None],
+                np.ascontiguousarray((self._hi + pad).T)[:, :, None],
+            )
+            self._grown[pad] = grown
+        return grown
+
+    def _box_mask(self, lo: FloatArray, hi: FloatArray, pad: float) -> BoolArray:
+        """(P, N) bool: does the box [lo[i], hi[i]] overlap the box of obstacle p grown by
+        `pad`?
+
+        Both axes are compared in one call on (2, P, N) arrays (fewer calls matter at 10
+        robots), on contiguous (2, N) copies of the coordinates so that numpy's inner loop
+        runs over contiguous robots, not over the few obstacles or a strided column (3-4x
+        faster at 1,000-10,000 robots)."""
+        grown_lo, grown_hi = self._grown_boxes(pad)
+        lo_t = np.ascontiguousarray(lo.T)
+        hi_t = lo_t if hi is lo else np.ascontiguousarray(hi.T)
+        overlap = grown_lo <= hi_t[:, None, :]
+        overlap &= grown_hi >= lo_t[:, None, :]
+        return overlap[0] & overlap[1]
+
     def _box_pairs(self, lo: FloatArray, hi: FloatArray, pad: float) -> tuple[IntArray, IntArray]:
         """(item, obstacle) pairs whose boxes [lo, hi] and obstacle box grown by `pad` overlap,
         sorted by item."""
-        near = (
-            (lo[:, 0:1] <= self._hi[:, 0] + pad)
-            & (hi[:, 0:1] >= self._lo[:, 0] - pad)
-            & (lo[:, 1:2] <= self._hi[:, 1] + pad)
-            & (hi[:, 1:2] >= self._lo[:, 1] - pad)
-        )
-        items, obstacles = np.nonzero(near)
-        return items.astype(np.intp, copy=False), obstacles.astype(np.intp, copy=False)
+        # np.nonzero lists the transpose's entries in row-major order: sorted by item.
+        items, obstacles = np.nonzero(self._box_mask(lo, hi, pad).T)
+        return items, obstacles
+
+    def _edge_pairs(self, near: BoolArray) -> tuple[IntArray, IntArray]:
+        """(item, edge) rows for every edge of every obstacle marked in the (P, N) mask `near`,
+        sorted by item, then edge: the rows ``_box_pairs`` + ``_expand`` give."""
+        if near.shape[1] * len(self._owner) <= _DENSE_PAIRS:
+            # Few robots: lifting the mask to (E, N) and taking its nonzeros is two numpy
+            # calls instead of the eight of the sparse expansion (edges of an obstacle are
+            # contiguous and in obstacle order, so the row order is the same).
+            item, edge = np.nonzero(near[self._owner].T)
+            return item, edge
+        item, obstacle = np.nonzero(near.T)
+        pair, edge = self._expand(obstacle)
+        return item[pair], edge
+
+    def _edge_boxes(self) -> tuple[FloatArray, FloatArray]:
+        """(E, 2) lower and upper corners of the edges' boxes grown by _BOUNDARY_EPS."""
+        if self._edge_box is None:
+            self._edge_box = (
+                np.minimum(self._a, self._b) - _BOUNDARY_EPS,
+                np.maximum(self._a, self._b) + _BOUNDARY_EPS,
+            )
+        return self._edge_box
+
+    def _ray_denominators(self, directions: FloatArray) -> FloatArray:
+        """(E, L) d x e for every edge and each of the (L, 2) ray directions shared by all
+        robots. It depends on neither the robot nor the obstacles' positions, and the world
+        keeps its rays for a whole episode, so it is tabulated once per set of directions
+        and gathered per pair (the same products, so the same bits)."""
+        key = (directions.shape, directions.tobytes())
+        if key != self._ray_key:
+            denom = directions[:, 0] * self._ey[:, None]
+            denom -= directions[:, 1] * self._ex[:, None]
+            self._ray_key, self._ray_denom = key, denom
+        return self._ray_denom
 
     def _expand(self, obstacles: IntArray) -> tuple[IntArray, IntArray]:
         """Expand pairs to one row per edge of the pair's obstacle: (pair index, edge index).
         Rows of a pair are contiguous, so per-item order is kept."""
         counts = self._n_edges[obstacles]
         pair = np.repeat(np.arange(len(obstacles), dtype=np.intp), counts)
+        if self._edge_table is not None:
+            # Row p of the table lists obstacle p's edges, padded: a gather and a mask
+            # instead of the cumsum arithmetic below (fewer numpy calls for few pairs).
+            edge = self._edge_table[obstacles][self._edge_table_valid[obstacles]]
+            return pair, edge
         first_row = np.cumsum(counts) - counts
         edge = np.arange(int(counts.sum()), dtype=np.intp) + np.repeat(
             self._edge_start[obstacles] - first_row, counts
@@ -486,56 +624,59 @@ class ObstacleField:
         if not max_range >= 0.0:
             raise ValueError(f"lidar max_range must be >= 0, got {max_range!r}")
         n_rays = dirs.shape[-2]
-        ranges = np.full((len(orig), n_rays), max_range)
         if not self._obstacles or len(orig) == 0 or n_rays == 0:
-            return ranges
-        # Cull 1: obstacle boxes grown by the range, (N, P).
-        item, obstacle = self._box_pairs(orig, orig, max_range)
-        if item.size == 0:
-            return ranges
-        pair, edge = self._expand(obstacle)
-        robot = item[pair]
-        e = self._e[edge]
-        w = self._a[edge] - orig[robot]  # from the origin to the edge's start
+            return np.full((len(orig), n_rays), max_range)
+        # Cull 1: obstacle boxes grown by the range, (P, N).
+        near = self._box_mask(orig, orig, max_range)
+        if not near.any():
+            return np.full((len(orig), n_rays), max_range)
+        robot, edge = self._edge_pairs(near)
+        ex, ey = self._ex[edge], self._ey[edge]
+        # w: from the origin to the edge's start.
+        wx = self._a[:, 0][edge] - orig[:, 0][robot]
+        wy = self._a[:, 1][edge] - orig[:, 1][robot]
         # Ray o + t d meets edge a + u e at t = (w x e)/(d x e), u = (w x d)/(d x e).
         # (w x e) <= 0 says the origin is on the outer side of the edge's line; (d x e) < 0
         # says the ray goes in. From outside, the first edge a ray meets is one it enters
         # through, so back-facing edges are culled (about half of them) and t >= 0 follows
         # from (d x e) < 0.
-        w_cross_e = w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]
-        elen2 = self._elen2[edge]
+        w_cross_e = wx * ey - wy * ex
         # Cull 2: edges farther than the range cannot be hit (nearest point a + s e).
-        s = np.clip(-(w[:, 0] * e[:, 0] + w[:, 1] * e[:, 1]) / elen2, 0.0, 1.0)
-        near_x = w[:, 0] + s * e[:, 0]
-        near_y = w[:, 1] + s * e[:, 1]
-        keep = (w_cross_e <= _BOUNDARY_EPS * np.sqrt(elen2)) & (
+        # -(w . e) / |e|^2, as (w . e) / -|e|^2 (the same bits) to save a negation.
+        s = wx * ex
+        s += wy * ey
+        s /= self._neg_elen2[edge]
+        np.clip(s, 0.0, 1.0, out=s)
+        near_x = wx + s * ex
+        near_y = wy + s * ey
+        keep = (w_cross_e <= self._outside_tol[edge]) & (
             near_x * near_x + near_y * near_y < max_range * max_range
         )
-        robot, w, e, w_cross_e = robot[keep], w[keep], e[keep], w_cross_e[keep]
-        if robot.size == 0:
-            return ranges
+        kept = np.flatnonzero(keep)
+        if kept.size == 0:
+            return np.full((len(orig), n_rays), max_range)
+        robot, wx, wy, ex, ey = robot[kept], wx[kept], wy[kept], ex[kept], ey[kept]
         if dirs.ndim == 3:
             dx, dy = dirs[..., 0][robot], dirs[..., 1][robot]  # (Q, L)
+            denom = dx * ey[:, None]
+            denom -= dy * ex[:, None]
         else:
             dx, dy = dirs[None, :, 0], dirs[None, :, 1]  # (1, L), broadcast
-        wx, wy = w[:, 0:1], w[:, 1:2]
-        ex, ey = e[:, 0:1], e[:, 1:2]
-        denom = dx * ey
-        denom -= dy * ex
+            denom = self._ray_denominators(dirs)[edge[kept]]
+        wx, wy = wx[:, None], wy[:, None]
         w_cross_d = wx * dy
         w_cross_d -= wy * dx
         with np.errstate(divide="ignore", invalid="ignore"):
             u = w_cross_d / denom
+            # min(., 0): an origin within _BOUNDARY_EPS inside the line reads 0, not -1e-11.
+            t = np.minimum(w_cross_e[kept], 0.0)[:, None] / denom
         # NaN/inf from rays parallel to an edge fail these comparisons and are discarded.
         hit = denom < 0.0
         hit &= u >= -_EDGE_PARAM_SLACK
         hit &= u <= 1.0 + _EDGE_PARAM_SLACK
-        t = np.full(hit.shape, np.inf)
-        # min(., 0): an origin within _BOUNDARY_EPS inside the line reads 0, not -1e-11.
-        np.divide(np.minimum(w_cross_e, 0.0)[:, None], denom, out=t, where=hit)
-        rows, first = _segment_min_rows(t, robot)
-        ranges[robot[rows]] = np.minimum(first, max_range)
-        return ranges
+        t = np.where(hit, t, np.inf)
+        # max_range > 0 here (with 0 no edge passes cull 2), as _min_per_robot requires.
+        return _min_per_robot(t, robot, len(orig), max_range)
 
     def cut_motion(
         self, start: ArrayLike, end: ArrayLike, margin: float
@@ -563,24 +704,24 @@ class ObstacleField:
         hit = np.zeros(len(p0), dtype=bool)
         if not self._obstacles or len(p0) == 0:
             return new_end, hit
-        move = new_end - p0
         lo, hi = np.minimum(p0, new_end), np.maximum(p0, new_end)
         # Cull 1: move boxes against obstacle boxes (moves are ~0.1 long, so few pairs).
-        item, obstacle = self._box_pairs(lo, hi, _BOUNDARY_EPS)
-        if item.size == 0:
+        near = self._box_mask(lo, hi, _BOUNDARY_EPS)
+        if not near.any():
             return new_end, hit
+        # Few pairs (the moves are short), so the sparse expansion is the cheaper one here.
+        item, obstacle = np.nonzero(near.T)
         pair, edge = self._expand(obstacle)
         robot = item[pair]
         # Cull 2: move boxes against edge boxes.
-        a, b = self._a[edge], self._b[edge]
-        overlap = np.all(
-            (lo[robot] <= np.maximum(a, b) + _BOUNDARY_EPS)
-            & (hi[robot] >= np.minimum(a, b) - _BOUNDARY_EPS),
-            axis=1,
-        )
-        robot, edge, a = robot[overlap], edge[overlap], a[overlap]
+        edge_lo, edge_hi = self._edge_boxes()
+        overlap = (lo[robot] <= edge_hi[edge]) & (hi[robot] >= edge_lo[edge])
+        overlap = overlap[:, 0] & overlap[:, 1]
+        robot, edge = robot[overlap], edge[overlap]
         if robot.size == 0:
             return new_end, hit
+        move = new_end - p0
+        a = self._a[edge]
         m = move[robot]
         e = self._e[edge]
         w = a - p0[robot]

@@ -248,6 +248,63 @@ def test_segment_min_rows_matches_a_loop_in_both_regimes(n_groups: int, longest:
     np.testing.assert_array_equal(minima, expected)
 
 
+@pytest.mark.parametrize("n_robots", [5, 60, 700])
+def test_lidar_dense_and_sparse_paths_give_the_same_bits(
+    n_robots: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Small inputs take dense shortcuts (pair listing, per-robot minimum); forcing the
+    # sparse paths must change nothing, with shared and per-robot ray directions alike.
+    from swarm_env import obstacles
+
+    rng = np.random.default_rng(n_robots)
+    field = ObstacleField(mixed_obstacles())
+    origins = rng.uniform(-7.0, 7.0, (2 * n_robots, 2))
+    origins = origins[~field.contains(origins)][:n_robots]
+    shared = ray_directions(16)
+    angles = rng.uniform(0.0, 2 * np.pi, (len(origins), 9))
+    per_robot = np.stack((np.cos(angles), np.sin(angles)), axis=-1)
+    dense = [field.lidar(origins, d, 3.0) for d in (shared, per_robot)]
+    monkeypatch.setattr(obstacles, "_DENSE_PAIRS", 0)
+    monkeypatch.setattr(obstacles, "_DENSE_STACK", 0)
+    sparse = [ObstacleField(mixed_obstacles()).lidar(origins, d, 3.0) for d in (shared, per_robot)]
+    for a, b in zip(dense, sparse, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert (dense[0] < 3.0).any()  # some rays hit, so the minimum was exercised
+
+
+def test_cached_boxes_and_ray_tables_follow_the_obstacles_and_the_rays() -> None:
+    # The field caches grown boxes and ray-edge products; moving an obstacle or changing
+    # the rays must give what a fresh field gives.
+    patrol = Patrol(start=(0.0, 0.0), end=(0.0, 4.0), speed=0.5)
+    make = lambda: ObstacleField(  # noqa: E731
+        [Obstacle.rectangle(-0.5, 0.5, 2.0, 3.0, motion=patrol), SQUARE]
+    )
+    field = make()
+    # The last robot is clear of the obstacle's first position and not of its later ones.
+    origins = np.array([[0.0, 0.0], [0.0, 1.0], [1.0, 0.0], [4.0, 0.2], [0.0, 4.2]])
+    for t in (0, 3, 5, 16):
+        fresh = make()
+        field.update(t)
+        fresh.update(t)
+        for n_rays in (8, 5):
+            dirs = ray_directions(n_rays)
+            for max_range in (4.0, 0.5):
+                np.testing.assert_array_equal(
+                    field.lidar(origins, dirs, max_range), fresh.lidar(origins, dirs, max_range)
+                )
+        step = np.array([[0.0, 3.0], [0.0, 3.0], [1.5, 0.0], [-2.0, 0.0], [0.0, 0.6]])
+        for got, want in zip(
+            field.cut_motion(origins, origins + step, 0.01),
+            fresh.cut_motion(origins, origins + step, 0.01),
+            strict=True,
+        ):
+            np.testing.assert_array_equal(got, want)
+    up = np.array([[0.0, 1.0]])
+    field.update(5)  # offset (0, 2.5): the moving box spans y in [4.5, 5.5]
+    assert field.lidar(origins[-1:], up, 0.5)[0, 0] == pytest.approx(0.3)
+    assert field.cut_motion(origins[-1:], origins[-1:] + np.array([0.0, 0.6]), 0.01)[1].all()
+
+
 # ---- cut_motion --------------------------------------------------------------------------
 def test_cut_motion_stops_margin_before_a_wall() -> None:
     field = ObstacleField([SQUARE])
