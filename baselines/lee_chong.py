@@ -88,13 +88,17 @@ def _complex(points: ArrayLike) -> ComplexArray:
 
 def _real(z: ComplexArray) -> FloatArray:
     """(...) complex -> (..., 2) real points."""
-    return np.stack([z.real, z.imag], axis=-1)
+    # A complex array already is its (x, y) pairs in memory: viewing it is exact and cheaper
+    # than stacking .real and .imag (only a non-contiguous input is copied first).
+    return np.ascontiguousarray(z).view(np.float64).reshape((*np.shape(z), 2))
 
 
 def _cunit(z: ComplexArray, fallback: ComplexArray | complex, eps: float) -> ComplexArray:
     """z / |z|, or ``fallback`` where |z| <= eps (a zero vector has no direction)."""
     r = np.abs(z)
     ok = r > eps
+    if ok.all():  # the usual case: the same quotient, without the two selections
+        return z / r
     return np.where(ok, z / np.where(ok, r, 1.0), fallback)
 
 
@@ -108,23 +112,41 @@ def _tie_key(angle: FloatArray) -> FloatArray:
     to break exact ties. Its one discontinuity is at a generic angle (``_TIE_CUT``), not at
     0 or ±π where mirror-symmetric or lattice configurations put candidates, so float
     rounding never flips it; mirror pairs ±a (a < 143°) go to the clockwise one, -a."""
-    return np.mod(angle - _TIE_CUT, 2 * math.pi)
+    a = angle - _TIE_CUT
+    # = np.mod(a, 2π) bit for bit (see _mod_2pi): here -2π < a < 2π and a is never -0
+    return a + np.where(a < 0, 2 * math.pi, 0.0)
+
+
+def _mod_2pi(a: FloatArray) -> FloatArray:
+    """``np.mod(a, 2π)`` bit for bit, for |a| <= 2π (e.g. a difference of two angles).
+
+    There fmod(a, 2π) is a itself, so numpy's remainder only adds 2π to a negative a and
+    turns a zero result (a = -0, or a = 2π) into +0; written out, that is a few cheap
+    elementwise operations instead of a divmod per element (np.mod is ~4× slower).
+    """
+    two_pi = 2 * math.pi
+    out = a + np.where(a < 0, two_pi, 0.0)  # a + 0.0 also turns -0 into +0, as np.mod does
+    out[a == two_pi] = 0.0
+    return out
 
 
 def _pick(
-    cost: FloatArray, eligible: BoolArray, angle: FloatArray, tol: float
+    cost: FloatArray, eligible: BoolArray, key: FloatArray, tol: float
 ) -> tuple[IntArray, BoolArray]:
     """Per row, the eligible slot of least cost; near-ties (within ``tol``) are broken by
-    ``_tie_key(angle)``.
+    ``key``, the ``_tie_key`` of the slots' angles (computed once per frame, ``_Frame.key``).
 
-    Returns (slot index (N,), found (N,)). Rows with no eligible slot get index 0 and
-    found False. Breaking ties by a geometric key (not by slot order) keeps the policy
-    invariant under permutations of the slots and equivariant under rotations.
+    Returns (slot index (N,), found (N,)). Rows with no eligible slot get found False (and
+    the slot of least key). Breaking ties by a geometric key (not by slot order) keeps the
+    policy invariant under permutations of the slots and equivariant under rotations.
     """
     c = np.where(eligible, cost, np.inf)
-    best = c.min(axis=1, keepdims=True)
-    key = np.where(c <= best + tol, _tie_key(angle), np.inf)
-    return np.argmin(key, axis=1), np.isfinite(best[:, 0])
+    # The least cost, read at its argmin: the same number as c.min(axis=1), but a row-wise
+    # argmin over a short axis is about twice as fast as the min reduction. (Here and below,
+    # the ndarray methods skip the ~1 µs Python wrapper of np.argmin & co.)
+    best = c[np.arange(len(c)), c.argmin(axis=1)]
+    near = c <= (best + tol)[:, None]
+    return np.where(near, key, np.inf).argmin(axis=1), np.isfinite(best)
 
 
 # ---- ALGORITHM-1 ----------------------------------------------------------------------------
@@ -140,7 +162,10 @@ def _phi(
     n = np.where((away * np.conj(n)).real < 0, -n, n)  # toward p_i (kept on the line)
     length = np.abs(e)
     ok = length > eps
-    n_hat = np.where(ok, n / np.where(ok, length, 1.0), _cunit(away, fallback, eps))
+    if ok.all():  # the usual case: no coincident neighbours, so no fallback direction needed
+        n_hat = n / length
+    else:
+        n_hat = np.where(ok, n / np.where(ok, length, 1.0), _cunit(away, fallback, eps))
     return (pi + s1 + s2) / 3.0 + (d_u / _SQRT3) * n_hat
 
 
@@ -216,7 +241,9 @@ def _as_neighbors(neighbors: ArrayLike, mask: ArrayLike) -> tuple[ComplexArray, 
 
 def _as_directions(direction: ArrayLike, n: int) -> ComplexArray:
     """(N, 2) or (2,) directions -> (N,) complex unit numbers (x axis where zero)."""
-    d = np.broadcast_to(np.asarray(direction, dtype=np.float64), (n, 2))
+    d = np.asarray(direction, dtype=np.float64)
+    if d.shape != (n, 2):  # broadcast_to costs more than the rest of this function
+        d = np.broadcast_to(d, (n, 2))
     return _cunit(_complex(d), 1.0 + 0j, 1e-12)
 
 
@@ -227,12 +254,20 @@ class _Frame(NamedTuple):
     r: FloatArray  # (N, K) distances
     angle: FloatArray  # (N, K) signed angle from the direction, (-π, π], ccw > 0
     valid: BoolArray  # (N, K) visible and not coincident with p_i (no direction)
+    key: FloatArray  # (N, K) ``_tie_key(angle)``, shared by every ``_pick`` in this frame
+
+    def take(self, rows: IntArray) -> _Frame:
+        """The same frame for a subset of the robots."""
+        return _Frame(
+            self.w[rows], self.r[rows], self.angle[rows], self.valid[rows], self.key[rows]
+        )
 
 
 def _frame(z: ComplexArray, mask: BoolArray, direction: ComplexArray, eps: float) -> _Frame:
     w = z * np.conj(direction)[:, None]
     r = np.abs(w)
-    return _Frame(w, r, np.angle(w), mask & (r > eps))
+    angle = np.arctan2(w.imag, w.real)  # np.angle(w), without its Python-level overhead
+    return _Frame(w, r, angle, mask & (r > eps), _tie_key(angle))
 
 
 def _sector_rule(
@@ -245,16 +280,16 @@ def _sector_rule(
     n, k = f.r.shape
     rows = np.arange(n)
     tie = _TIE * d_u
-    half = np.broadcast_to(np.asarray(half_angle, dtype=np.float64), (n,))
-    area = f.valid & (np.abs(f.angle) <= half[:, None] + 1e-9)
-    i1, found1 = _pick(f.r, area, f.angle, tie)
+    limit = np.asarray(half_angle, dtype=np.float64) + 1e-9
+    area = f.valid & (np.abs(f.angle) <= (limit[:, None] if limit.ndim else limit))
+    i1, found1 = _pick(f.r, area, f.key, tie)
     s1w = np.where(found1, f.w[rows, i1], d_v)  # else p_v, at d_v along the direction
     cost = np.abs(f.w - s1w[:, None]) + f.r
-    eligible = f.valid & ~((np.arange(k)[None, :] == i1[:, None]) & found1[:, None])
-    i2, found2 = _pick(cost, eligible, f.angle, tie)
+    eligible = f.valid & (np.arange(k) != np.where(found1, i1, k)[:, None])  # s1 excluded
+    i2, found2 = _pick(cost, eligible, f.key, tie)
     s2w = np.where(found2, f.w[rows, i2], d_v)  # a lone s1 completes its triangle with p_v
     target = _phi(s1w, s2w, 0.0, d_u, 1.0 + 0j)
-    nobody = ~found1 & ~found2
+    nobody = ~(found1 | found2)
     target = np.where(nobody, d_v, target)
     s1 = np.where(found1, i1, VIRTUAL)
     s2 = np.where(found2, i2, np.where(found1, VIRTUAL, NO_ROBOT))
@@ -350,6 +385,16 @@ def _ray_tables(n_rays: int) -> tuple[ComplexArray, ComplexArray]:
     return ray, base
 
 
+@functools.lru_cache(maxsize=8)
+def _roll_table(n_rays: int) -> IntArray:
+    """Row s: the ray indices of a ring rolled by s, (s + j) mod L (one lookup per robot
+    replaces an (N, L) integer modulo)."""
+    j = np.arange(n_rays)
+    table = (j[:, None] + j[None, :]) % n_rays
+    table.setflags(write=False)
+    return table
+
+
 def _gaps_in_field(
     ranges: FloatArray, dirs: ComplexArray, field: BoolArray, free: BoolArray, sb: float
 ) -> tuple[IntArray, IntArray, FloatArray, ComplexArray]:
@@ -358,26 +403,25 @@ def _gaps_in_field(
     points. Returns (robot, rank of the run in its row, width, centre) per run."""
     n_rays = ranges.shape[1]
     open_ = field & free
-    before = np.zeros_like(open_)
-    before[:, 1:] = open_[:, :-1]
-    after = np.zeros_like(open_)
-    after[:, :-1] = open_[:, 1:]
-    starts = open_ & ~before
-    ends = open_ & ~after
-    robot, j0 = np.nonzero(starts)  # row-major: runs come in the same order in both
-    _, j1 = np.nonzero(ends)
-    rank = np.cumsum(starts, axis=1)[robot, j0] - 1
-
-    def bound(j_edge: IntArray, j_out: IntArray) -> ComplexArray:
-        # The run is closed by the obstacle on the next ray out if there is one (a hit point);
-        # else by the SB edge on its outermost free ray ("an obstacle and the SB edge").
-        j_out = j_out % n_rays
-        hit = ~free[robot, j_out]
-        p_hit = ranges[robot, j_out] * dirs[robot, j_out]
-        return np.where(hit, p_hit, sb * dirs[robot, j_edge])
-
-    right = bound(j0, j0 - 1)  # clockwise side
-    left = bound(j1, j1 + 1)
+    starts = open_.copy()
+    starts[:, 1:] &= ~open_[:, :-1]
+    ends = open_.copy()
+    ends[:, :-1] &= ~open_[:, 1:]
+    robot, j0 = starts.nonzero()  # row-major: runs come in the same order in both
+    j1 = ends.nonzero()[1]
+    # A run's rank in its row: its place in the list minus that of its row's first run.
+    rank = np.arange(len(robot)) - robot.searchsorted(robot)
+    # Both sides of every run at once, with flat indices into the rows (1-D gathers are the
+    # cheapest): the run is closed by the obstacle on the next ray out if there is one (a
+    # hit point); else by the SB edge on its outermost free ray ("an obstacle and the SB
+    # edge"). The right (clockwise) side comes first, then the left side.
+    base = np.concatenate([robot, robot]) * n_rays
+    edge = base + np.concatenate([j0, j1])
+    out = base + np.concatenate([j0 - 1, j1 + 1]) % n_rays
+    hit = ~free.ravel()[out]
+    dirs_flat = dirs.ravel()
+    p_hit = ranges.ravel()[out] * dirs_flat[out]
+    right, left = np.split(np.where(hit, p_hit, sb * dirs_flat[edge]), 2)
     return robot, rank, np.abs(left - right), 0.5 * (left + right)
 
 
@@ -418,25 +462,72 @@ def find_passageways(
     r = np.asarray(lidar, dtype=np.float64)
     if r.ndim != 2:
         raise ValueError(f"lidar must have shape (N, L), got {r.shape}")
-    n, n_rays = r.shape
+    n = len(r)
     gc = _as_directions(goal, n)
-    g = _real(gc)
-    sb = float(sensing_radius)
+    raw = _passageways(r, gc, float(sensing_radius), forward_half_angle, free_fraction)
+    mag, w, d = np.zeros(n), np.zeros(n), np.zeros(n)
+    rows, found, pick = raw.rows, raw.found, raw.pick
+    if len(raw.robot):
+        mag[rows] = np.where(found, raw.magnitude[pick], 0.0)
+        w[rows] = np.where(found, raw.width[pick], 0.0)
+        d[rows] = np.where(found, raw.distance[pick], 0.0)
+    ok = np.zeros(n, dtype=bool)
+    ok[rows] = found
+    return Passageways(
+        obstacle_ahead=raw.obstacle_ahead,
+        found=ok,
+        direction=_real(raw.direction),
+        magnitude=mag,
+        width=w,
+        distance=d,
+        gap_robot=rows[raw.robot],
+        gap_width=raw.width,
+        gap_distance=raw.distance,
+        gap_center=_real(raw.center * gc[rows[raw.robot]]),
+        gap_magnitude=raw.magnitude,
+    )
+
+
+class _PassagewaysRaw(NamedTuple):
+    """``find_passageways``' result as computed: complex points, favourites by index."""
+
+    obstacle_ahead: BoolArray  # (N,)
+    direction: ComplexArray  # (N,) unit direction of f_max (G where no obstacle is ahead)
+    rows: IntArray  # (M,) the robots with an obstacle ahead
+    found: BoolArray  # (M,) whether each of them found a passageway
+    pick: IntArray  # (M,) its favourite passageway (an index into the runs; 0 if none)
+    robot: IntArray  # (R,) per passageway: whose (an index into ``rows``)
+    width: FloatArray  # (R,)
+    distance: FloatArray  # (R,)
+    magnitude: FloatArray  # (R,)
+    center: ComplexArray  # (R,) in the goal frame of its robot
+
+
+def _passageways(
+    r: FloatArray, gc: ComplexArray, sb: float, forward_half_angle: float, free_fraction: float
+) -> _PassagewaysRaw:
+    """``find_passageways`` on (N, L) ranges and (N,) complex unit goal directions."""
+    n, n_rays = r.shape
     eps = 1e-6 * sb
     step = 2 * math.pi / n_rays
     ray, base = _ray_tables(n_rays)
     cos_fwd = math.cos(forward_half_angle) - 1e-9
-    forward_all = (ray[None, :] * np.conj(gc)[:, None]).real >= cos_fwd
-    obstacle_ahead: BoolArray = np.asarray((forward_all & (r < sb - eps)).any(axis=1))
+    # Only robots with some obstacle within SB can have one ahead: the forward field is
+    # computed for those alone (most robots, most of the time, see no obstacle at all).
+    blocked = r < sb - eps
+    obstacle_ahead = np.zeros(n, dtype=bool)
+    seeing = np.nonzero(blocked.any(axis=1))[0]
+    if len(seeing):
+        forward_all = (ray[None, :] * np.conj(gc[seeing])[:, None]).real >= cos_fwd
+        obstacle_ahead[seeing] = (forward_all & blocked[seeing]).any(axis=1)
 
     # Robots that see no obstacle ahead keep G; the rest is computed for the others only.
-    direction = g.copy()
-    ok = np.zeros(n, dtype=bool)
-    mag, w, d = np.zeros(n), np.zeros(n), np.zeros(n)
-    rows = np.flatnonzero(obstacle_ahead)
+    direction = gc.copy()
+    rows = obstacle_ahead.nonzero()[0]
     m = len(rows)
     robot, width, dist = np.zeros(0, dtype=np.intp), np.zeros(0), np.zeros(0)
-    center, magnitude = np.zeros((0, 2)), np.zeros(0)
+    cz, magnitude = np.zeros(0, dtype=np.complex128), np.zeros(0)
+    found, safe = np.zeros(0, dtype=bool), np.zeros(0, dtype=np.intp)
     if m:
         gr = gc[rows]
         # Roll each ring so the ray nearest G sits in the middle: the forward field is then
@@ -444,8 +535,8 @@ def find_passageways(
         # frame (G = +x): ray j of the rolled ring points at (j - L/2)·step - δ from G.
         g_angle = np.angle(gr)
         shift = np.rint(g_angle / step).astype(np.intp)
-        order = (shift[:, None] + np.arange(n_rays)[None, :] - n_rays // 2) % n_rays
-        ranges = np.clip(np.take_along_axis(r[rows], order, axis=1), 0.0, sb)
+        order = _roll_table(n_rays)[(shift - n_rays // 2) % n_rays]
+        ranges = r[rows[:, None], order].clip(0.0, sb)  # = take_along_axis(r[rows], order)
         dirs = base[None, :] * np.exp(-1j * (g_angle - shift * step))[:, None]  # (m, L)
         forward = dirs.real >= cos_fwd
         free = ranges >= free_fraction * sb - eps
@@ -475,7 +566,7 @@ def find_passageways(
         best_mag = table.max(axis=1)
         found = np.isfinite(best_mag)
         near = table >= best_mag[:, None] * (1 - 1e-5)
-        best = np.argmin(np.where(near, order_key, np.inf), axis=1)
+        best = np.where(near, order_key, np.inf).argmin(axis=1)
         lookup = np.full((m, n_runs), -1, dtype=np.intp)
         lookup[robot, rank] = np.arange(len(robot))
         pick = lookup[np.arange(m), best]
@@ -483,28 +574,12 @@ def find_passageways(
         safe = np.where(found, pick, 0)
         # Where nothing is found: the most open forward ray (ties: the one closest to G).
         open_key = np.where(forward, ranges + 1e-6 * dirs.real, -np.inf)
-        fav = dirs[np.arange(m), np.argmax(open_key, axis=1)]
+        fav = dirs[np.arange(m), open_key.argmax(axis=1)]
         if len(robot):
             fav = np.where(found, _cunit(cz[safe], fav, eps), fav)
-            mag[rows] = np.where(found, magnitude[safe], 0.0)
-            w[rows] = np.where(found, width[safe], 0.0)
-            d[rows] = np.where(found, dist[safe], 0.0)
-        direction[rows] = _real(fav * gr)
-        ok[rows] = found
-        center = _real(cz * gr[robot])
-        robot = rows[robot]
-    return Passageways(
-        obstacle_ahead=obstacle_ahead,
-        found=ok,
-        direction=direction,
-        magnitude=mag,
-        width=w,
-        distance=d,
-        gap_robot=robot,
-        gap_width=width,
-        gap_distance=dist,
-        gap_center=center,
-        gap_magnitude=magnitude,
+        direction[rows] = fav * gr
+    return _PassagewaysRaw(
+        obstacle_ahead, direction, rows, found, safe, robot, width, dist, magnitude, cz
     )
 
 
@@ -559,22 +634,49 @@ def detects_other_swarm(
         (detected (N,), other (N, K)): whether another swarm is seen, and which slots hold it.
     """
     z, m = _as_neighbors(neighbors, mask)
+    return _other_swarm(z, m, link_distance, min_size)
+
+
+@functools.lru_cache(maxsize=8)
+def _node_pairs(n_nodes: int) -> tuple[IntArray, IntArray]:
+    """The node pairs (i, j), i <= j, of the link graph."""
+    i, j = np.triu_indices(n_nodes)
+    i.setflags(write=False)
+    j.setflags(write=False)
+    return i, j
+
+
+def _other_swarm(
+    z: ComplexArray, m: BoolArray, link_distance: float, min_size: int
+) -> tuple[BoolArray, BoolArray]:
+    """``detects_other_swarm`` on complex neighbours ``z`` (N, K) and mask ``m`` (N, K)."""
     n, k = m.shape
-    # Single precision is plenty for a link test at ~1 d_u and halves the (N, K+1, K+1) work.
-    nodes = np.concatenate([np.zeros((n, 1), np.complex64), z.astype(np.complex64)], axis=1)
-    valid = np.concatenate([np.ones((n, 1), dtype=bool), m], axis=1)
-    adj = np.abs(nodes[:, :, None] - nodes[:, None, :]) <= link_distance
-    adj &= valid[:, :, None]
-    adj &= valid[:, None, :]
-    hop = adj.astype(np.float32)  # has self-loops, so reach only grows
-    # Breadth-first growth from r_i (node 0), one link per round, until nothing changes.
-    reach = hop[:, :1, :]
+    # Nodes along the first axis, robots along the last: every elementwise operation below
+    # then runs over contiguous robots (on (N, K+1, K+1) blocks numpy's per-row overhead
+    # costs more than the arithmetic). Hidden slots are NaN, so they link to nothing.
+    # Single precision is plenty for a link test at ~1 d_u and halves the pairwise work.
+    nodes = np.empty((k + 1, n), np.complex64)
+    nodes[0] = 0.0  # r_i itself
+    nodes[1:] = np.where(m, z, np.nan).T
+    # Links are symmetric (|a - b| = |b - a| exactly), so each pair is tested once. A visible
+    # node is linked to itself (|0| <= link), so reach below only grows.
+    i, j = _node_pairs(k + 1)
+    linked = np.abs(nodes[i] - nodes[j]) <= link_distance  # (pairs, N)
+    # Breadth-first growth from r_i (node 0), one link per round, until nothing changes, on
+    # bit sets: links[a, c] holds one bit per robot (np.packbits over the robot axis) saying
+    # whether nodes a and c are linked, so one bytewise AND/OR acts for 8 robots at once.
+    packed = np.packbits(linked, axis=-1)
+    links = np.zeros((k + 1, k + 1, packed.shape[-1]), np.uint8)
+    links[i, j] = packed
+    links[j, i] = packed
+    reach = links[0]  # r_i and the nodes linked to it
     for _ in range(k):
-        grown = np.minimum(np.matmul(reach, hop), 1.0)
-        if np.array_equal(grown, reach):
+        grown = np.bitwise_or.reduce(links & reach[:, None, :], axis=0)
+        if grown.tobytes() == reach.tobytes():  # a cheap exact test on a few hundred bytes
             break
         reach = grown
-    other = m & (reach[:, 0, 1:] < 0.5)
+    connected = np.unpackbits(reach[1:], axis=-1, count=n).T.view(bool)  # (N, K)
+    other = m & ~connected
     return other.sum(axis=1) >= min_size, other
 
 
@@ -623,43 +725,51 @@ def _unification(
     """``unification`` in the goal frame ``f``."""
     n, k = f.r.shape
     rows = np.arange(n)
+    # Row-major flat indices (row·K + slot): 1-D gathers are much cheaper than 2-D ones or
+    # take_along_axis on these small arrays.
+    krows = k * rows
     two_pi = 2 * math.pi
     reach = math.pi / 3 + step_tolerance
     du = f.valid & (np.abs(f.r - d_u) <= du_tolerance * d_u)
+    abs_angle = np.abs(f.angle)
     # p_ref: least |angle| to G; mirror-image ties go by _tie_key (the clockwise one).
-    i_ref, has_du = _pick(np.abs(f.angle), du, f.angle, _ANGLE_TIE)
-    a_ref = f.angle[rows, i_ref]
+    i_ref, has_du = _pick(abs_angle, du, f.key, _ANGLE_TIE)
+    a_ref = f.angle.ravel()[krows + i_ref]
     # The 60° walks, without a loop: sort D_u by angle counter-clockwise from p_ref; the
     # counter-clockwise walk stops at the first gap wider than 60° (+ tolerance) between
     # consecutive members, the clockwise walk (from p_ref downward through the wrap) at the
     # last. Stepping to the farthest member within reach, as the paper's walk does, never
     # crosses such a gap and never stops before one, so the end points are the same.
-    offset = np.mod(f.angle - a_ref[:, None], two_pi)  # (N, K), ccw from p_ref
+    offset = _mod_2pi(f.angle - a_ref[:, None])  # (N, K), ccw from p_ref
     member_off = np.where(du, offset, 2 * two_pi)
-    order = np.argsort(member_off, axis=1)
-    sorted_off = np.take_along_axis(member_off, order, axis=1)
+    order = member_off.argsort(axis=1)
+    sorted_off = member_off.ravel()[order + krows[:, None]]
     count = du.sum(axis=1)
-    cols = np.arange(k)[None, :]
-    nxt = np.concatenate([sorted_off[:, 1:], np.full((n, 1), 2 * two_pi)], axis=1)
-    gap = np.where(cols == (count - 1)[:, None], two_pi - sorted_off, nxt - sorted_off)
-    big = (gap > reach) & (cols < count[:, None])
-    closed = ~big.any(axis=1)  # the chain goes all round: r_i has no free side
-    j_first = np.argmax(big, axis=1)
-    j_last = k - 1 - np.argmax(big[:, ::-1], axis=1)
-    i_ln = order[rows, j_first]
-    ln_off = sorted_off[rows, j_first]
-    wrap = j_last >= count - 1  # the open side is just clockwise of p_ref: p_rn = p_ref
-    j_rn = np.minimum(j_last + 1, k - 1)
-    i_rn = np.where(wrap, i_ref, order[rows, j_rn])
-    rn_off = np.where(wrap, two_pi, sorted_off[rows, j_rn])
+    # gap j: from member j to member j + 1, and from the last member on round to p_ref (2π).
+    # Only the gaps of members (j < count) are read below, so row-wise writes suffice.
+    gap = np.empty((n, k))
+    np.subtract(sorted_off[:, 1:], sorted_off[:, :-1], out=gap[:, :-1])
+    np.subtract(2 * two_pi, sorted_off[:, -1], out=gap[:, -1])
+    last = krows + np.maximum(count - 1, 0)  # the last member (count = 0: a gap never read)
+    gap.ravel()[last] = two_pi - sorted_off.ravel()[last]
+    big = (gap > reach) & (np.arange(k) < count[:, None])
+    ln = krows + big.argmax(axis=1)  # the first big gap: p_ln is the member before it
+    closed = ~big.ravel()[ln]  # no big gap: the chain goes all round, r_i has no free side
+    i_ln = order.ravel()[ln]
+    ln_off = sorted_off.ravel()[ln]
+    j_next = k - big[:, ::-1].argmax(axis=1)  # just after the last big gap
+    wrap = j_next >= count  # the open side is just clockwise of p_ref: p_rn = p_ref
+    rn = krows + np.minimum(j_next, k - 1)
+    i_rn = np.where(wrap, i_ref, order.ravel()[rn])
+    rn_off = np.where(wrap, two_pi, sorted_off.ravel()[rn])
     in_arc = (offset <= ln_off[:, None] + 1e-9) | (offset >= rn_off[:, None] - 1e-9)
-    area = f.valid & (np.abs(f.angle) <= half_angle + 1e-9) & ~in_arc & ~du
+    area = f.valid & (abs_angle <= half_angle + 1e-9) & ~in_arc & ~du
     if other is not None:
         area &= other
-    i1, found1 = _pick(f.r, area, f.angle, _TIE * d_u)
+    i1, found1 = _pick(f.r, area, f.key, _TIE * d_u)
     ok = has_du & ~closed & found1
-    p_s1 = f.w[rows, i1]
-    p_rn, p_ln = f.w[rows, i_rn], f.w[rows, i_ln]
+    w = f.w.ravel()
+    p_s1, p_rn, p_ln = w[krows + i1], w[krows + i_rn], w[krows + i_ln]
     cost_rn = np.abs(p_s1 - p_rn) + np.abs(p_rn)
     cost_ln = np.abs(p_s1 - p_ln) + np.abs(p_ln)
     use_rn = cost_rn <= cost_ln + _TIE * d_u
@@ -838,15 +948,17 @@ class LeeChongPolicy:
         g = _as_directions(obs[:, self.layout.goal], n)
         half = math.radians(c.area_half_angle)
 
-        pw = find_passageways(
+        pw = _passageways(
             obs[:, self.layout.lidar],
-            _real(g),
-            sensing_radius=p.sensing_radius,
-            forward_half_angle=math.radians(c.forward_half_angle),
-            free_fraction=c.free_fraction,
+            # What find_passageways makes of the G it is given: normalising a unit vector
+            # again can change its last bit, and the frames below are built on this one.
+            _cunit(g, 1.0 + 0j, 1e-12),
+            float(p.sensing_radius),
+            math.radians(c.forward_half_angle),
+            c.free_fraction,
         )
         # The area direction: f_max for robots that see an obstacle ahead, else G (Fig. 2).
-        direction = _complex(pw.direction)
+        direction = pw.direction
         f = _frame(z, mask, direction, eps)
         assert c.partition_half_angle is not None  # filled in by ControllerChoices
         halves = np.where(pw.obstacle_ahead, math.radians(c.partition_half_angle), half)
@@ -856,18 +968,15 @@ class LeeChongPolicy:
         codes = np.where(pw.obstacle_ahead, PARTITION, MAINTENANCE).astype(np.int8)
 
         # Unification only where no obstacle is seen and another swarm is (Fig. 2).
-        rows = np.flatnonzero(~pw.obstacle_ahead & has_robot)
+        rows = (~pw.obstacle_ahead & has_robot).nonzero()[0]
         if len(rows):
-            seen, other = detects_other_swarm(
-                _real(z[rows]),
-                mask[rows],
-                link_distance=c.link_factor * p.d_u,
-                min_size=c.min_other_swarm,
+            seen, other = _other_swarm(
+                z[rows], mask[rows], c.link_factor * p.d_u, c.min_other_swarm
             )
             rows, other = rows[seen], other[seen]
         if len(rows):
             # For these robots direction = G, so f is already their goal frame.
-            fg = _Frame(f.w[rows], f.r[rows], f.angle[rows], f.valid[rows])
+            fg = f.take(rows)
             uni = _unification(
                 fg, half, p.d_u, c.du_tolerance, math.radians(c.step_tolerance), other
             )
@@ -900,5 +1009,20 @@ class LeeChongPolicy:
         if not keys:
             self.last_behavior = np.zeros(0, dtype=np.int8)
             return {}
-        actions = self.act(np.stack([observations[a] for a in keys]))
-        return dict(zip(keys, actions))
+        # One np.array call builds the float64 batch directly (np.stack of N small arrays,
+        # then a cast, costs several times more at N = 100).
+        values = list(observations.values())
+        try:
+            batch = np.array(values, dtype=np.float64)
+        except ValueError:
+            batch = None
+        if batch is None or batch.ndim != 2:
+            shapes = {k: np.shape(v) for k, v in zip(keys, values)}
+            odd = next((k for k in keys if shapes[k] != shapes[keys[0]]), None)
+            seen = f"{keys[0]} has shape {shapes[keys[0]]}"
+            if odd is not None:
+                seen += f", {odd} has shape {shapes[odd]}"
+            raise ValueError(
+                f"observations must be one 1-D array per agent, all of the same length; {seen}"
+            )
+        return dict(zip(keys, self.act(batch)))

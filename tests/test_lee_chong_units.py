@@ -532,6 +532,12 @@ def test_unknown_choice_and_bad_batch_raise() -> None:
         LeeChongPolicy()
     with pytest.raises(ValueError, match="shape"):
         policy().act(np.zeros((3, PARAMS.obs_dim + 1)))
+    # The dict API names the agent whose observation does not fit with the others.
+    rows = {"robot_0": np.zeros(PARAMS.obs_dim), "robot_1": np.zeros(PARAMS.obs_dim - 2)}
+    with pytest.raises(ValueError, match=rf"robot_1 has shape \({PARAMS.obs_dim - 2},\)"):
+        policy()(rows)
+    with pytest.raises(ValueError, match="1-D array per agent"):
+        policy()({"robot_0": np.zeros((1, PARAMS.obs_dim))})
 
 
 def test_frame_rotation_of_the_whole_observation_rotates_the_action() -> None:
