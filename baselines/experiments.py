@@ -257,10 +257,16 @@ def _fmt_or_never(value: float | None, fmt: str) -> str:
 
 
 def to_jsonable(obj: Any) -> Any:
+    """Plain JSON data from records: arrays become (nested) lists, NumPy scalars Python
+    numbers, and non-finite floats None (JSON has no NaN or inf)."""
     if isinstance(obj, dict):
         return {k: to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
     if isinstance(obj, (list, tuple)):
         return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.bool_):
+        return bool(obj)
     if isinstance(obj, (np.floating, float)):
         f = float(obj)
         return f if np.isfinite(f) else None
