@@ -43,3 +43,15 @@ def test_to_jsonable_turns_arrays_and_numpy_scalars_into_plain_json() -> None:
     plain = to_jsonable(doc)
     assert plain == {"a": [[1.0, None], [None, 2.5]], "b": [3, 0.5, True], "c": [[0, 1]]}
     json.dumps(plain, allow_nan=False)  # strict JSON: no NaN or inf left
+
+
+@pytest.mark.slow
+def test_reproduce_quick_writes_the_report_and_its_figures(tmp_path: Path) -> None:
+    # One seed, 300 steps of every §5 experiment (about 15 s).
+    assert main(["reproduce", "--quick", "--out", str(tmp_path), "--no-progress"]) == 0
+    report = (tmp_path / "reproduction.md").read_text()
+    assert "Fig. 11" in report and "**yes**" in report
+    figures = sorted(p.name for p in (tmp_path / "figures").iterdir())
+    assert "fig8_neighbors_n80_100_120.png" in figures and "fig7_n100.gif" in figures
+    for name in figures:
+        assert (tmp_path / "figures" / name).stat().st_size > 0, name
