@@ -87,10 +87,12 @@ def _complex(points: ArrayLike) -> ComplexArray:
 
 
 def _real(z: ComplexArray) -> FloatArray:
-    """(...) complex -> (..., 2) real points."""
+    """(...) complex -> (..., 2) real points; a view of ``z`` when it is contiguous
+    complex128 (callers pass fresh temporaries), else of a converted copy."""
     # A complex array already is its (x, y) pairs in memory: viewing it is exact and cheaper
-    # than stacking .real and .imag (only a non-contiguous input is copied first).
-    return np.ascontiguousarray(z).view(np.float64).reshape((*np.shape(z), 2))
+    # than stacking .real and .imag.
+    shape = np.shape(z)  # ascontiguousarray makes a 0-d input 1-d
+    return np.ascontiguousarray(z, dtype=np.complex128).view(np.float64).reshape((*shape, 2))
 
 
 def _cunit(z: ComplexArray, fallback: ComplexArray | complex, eps: float) -> ComplexArray:
@@ -244,7 +246,12 @@ def _as_directions(direction: ArrayLike, n: int) -> ComplexArray:
     d = np.asarray(direction, dtype=np.float64)
     if d.shape != (n, 2):  # broadcast_to costs more than the rest of this function
         d = np.broadcast_to(d, (n, 2))
-    return _cunit(_complex(d), 1.0 + 0j, 1e-12)
+    return _unit_directions(_complex(d))
+
+
+def _unit_directions(z: ComplexArray) -> ComplexArray:
+    """Complex directions scaled to length 1; the x axis where (nearly) zero."""
+    return _cunit(z, 1.0 + 0j, 1e-12)
 
 
 class _Frame(NamedTuple):
@@ -952,7 +959,7 @@ class LeeChongPolicy:
             obs[:, self.layout.lidar],
             # What find_passageways makes of the G it is given: normalising a unit vector
             # again can change its last bit, and the frames below are built on this one.
-            _cunit(g, 1.0 + 0j, 1e-12),
+            _unit_directions(g),
             float(p.sensing_radius),
             math.radians(c.forward_half_angle),
             c.free_fraction,
@@ -1012,17 +1019,20 @@ class LeeChongPolicy:
         # One np.array call builds the float64 batch directly (np.stack of N small arrays,
         # then a cast, costs several times more at N = 100).
         values = list(observations.values())
+        error: ValueError | None = None
         try:
             batch = np.array(values, dtype=np.float64)
-        except ValueError:
-            batch = None
-        if batch is None or batch.ndim != 2:
+        except ValueError as err:  # ragged shapes, or values that are not numbers
+            error, batch = err, np.empty(0)
+        if batch.ndim != 2:
             shapes = {k: np.shape(v) for k, v in zip(keys, values)}
             odd = next((k for k in keys if shapes[k] != shapes[keys[0]]), None)
+            if odd is None and len(shapes[keys[0]]) == 1 and error is not None:
+                raise error  # the shapes are fine: numpy's own message says what is wrong
             seen = f"{keys[0]} has shape {shapes[keys[0]]}"
             if odd is not None:
                 seen += f", {odd} has shape {shapes[odd]}"
             raise ValueError(
                 f"observations must be one 1-D array per agent, all of the same length; {seen}"
-            )
+            ) from error
         return dict(zip(keys, self.act(batch)))

@@ -442,8 +442,7 @@ class ObstacleField:
 
     def edges(self) -> tuple[FloatArray, FloatArray, IntArray]:
         """Current edges as copies: start points (E, 2), end points (E, 2), obstacle index (E,)."""
-        owner = np.repeat(np.arange(len(self._obstacles), dtype=np.intp), self._n_edges)
-        return self._a.copy(), self._b.copy(), owner
+        return self._a.copy(), self._b.copy(), self._owner.copy()
 
     def bounds(self) -> tuple[float, float, float, float] | None:
         """(xmin, xmax, ymin, ymax) of the current obstacles, or None if there are none."""
@@ -706,11 +705,10 @@ class ObstacleField:
             return new_end, hit
         lo, hi = np.minimum(p0, new_end), np.maximum(p0, new_end)
         # Cull 1: move boxes against obstacle boxes (moves are ~0.1 long, so few pairs).
-        near = self._box_mask(lo, hi, _BOUNDARY_EPS)
-        if not near.any():
-            return new_end, hit
         # Few pairs (the moves are short), so the sparse expansion is the cheaper one here.
-        item, obstacle = np.nonzero(near.T)
+        item, obstacle = self._box_pairs(lo, hi, _BOUNDARY_EPS)
+        if item.size == 0:
+            return new_end, hit
         pair, edge = self._expand(obstacle)
         robot = item[pair]
         # Cull 2: move boxes against edge boxes.

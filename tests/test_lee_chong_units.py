@@ -538,6 +538,9 @@ def test_unknown_choice_and_bad_batch_raise() -> None:
         policy()(rows)
     with pytest.raises(ValueError, match="1-D array per agent"):
         policy()({"robot_0": np.zeros((1, PARAMS.obs_dim))})
+    # Right shapes but not numbers: numpy's own message, not a misleading shape complaint.
+    with pytest.raises(ValueError, match="could not convert"):
+        policy()({"robot_0": np.array(["a"] * PARAMS.obs_dim)})
 
 
 def test_frame_rotation_of_the_whole_observation_rotates_the_action() -> None:
