@@ -915,7 +915,8 @@ class LeeChongPolicy:
     ``act(batch)`` maps (N, obs_dim) observations to (N, 2) float32 actions in each robot's
     frame: (p_ti − p_i)/max_step, norm capped at 1. ``__call__`` does the same on the
     PettingZoo dicts. After each call ``last_behavior`` holds the (N,) int8 behaviour codes
-    (index into ``BEHAVIORS``). The policy has no state between calls besides that record.
+    (index into ``BEHAVIORS``, also ``policy.behaviors``). The policy has no state between
+    calls besides that record.
 
     Example:
         >>> env = flocking_v0.parallel_env(scenario="fig7")
@@ -923,6 +924,8 @@ class LeeChongPolicy:
         >>> obs, _ = env.reset(seed=0)
         >>> obs, *_ = env.step(policy(obs))
     """
+
+    behaviors: tuple[str, ...] = BEHAVIORS
 
     def __init__(
         self, env: Any = None, *, params: FlockingParams | None = None, **choices: Any

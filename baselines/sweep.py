@@ -57,9 +57,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from baselines.experiments import run_episode, to_jsonable
 from baselines.lee_chong import BEHAVIORS, ControllerChoices, LeeChongPolicy
 from swarm_env import metrics as M
+from swarm_env.episode import run_episode, to_jsonable
 from swarm_env.params import FlockingParams
 from swarm_env.scenarios import SCENARIOS
 
@@ -118,7 +118,7 @@ class Task(NamedTuple):
 def run_task(task: Task) -> dict[str, Any]:
     """Run one episode of ``LeeChongPolicy(env, **task.choices)``; its scalar metrics.
 
-    The episode is ``experiments.run_episode``'s (acting through the PettingZoo API,
+    The episode is ``swarm_env.episode.run_episode``'s (acting through the PettingZoo API,
     metrics from the true positions), recorded every ``task.record_every`` steps and at
     steps T/4 and 3T/4 for the speed.
     """

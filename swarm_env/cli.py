@@ -1,9 +1,12 @@
 """The ``swarm-env`` command: one entry point, one module per subcommand.
 
 Each subcommand lives in its own module with a ``main(argv) -> int`` and is imported only
-when called, so ``swarm-env run`` never imports torch. The CLI and the benchmark it runs
-(``swarm_env.bench``) are the top of the stack: the only places in ``swarm_env`` that reach
-up into ``baselines`` and ``training``, and only lazily, inside the commands that need them.
+when called, so ``swarm-env run`` never imports torch. The commands are named here by
+module path and imported by name, so ``swarm_env`` itself imports nothing from
+``baselines`` or ``training`` (the layers contract in ``pyproject.toml`` checks it).
+
+A command reports a bad input by raising ``swarm_env.clitools.CommandError``: it is
+printed as one line, ``swarm-env CMD: message``, and the exit status is 2.
 """
 
 from __future__ import annotations
@@ -12,11 +15,13 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from swarm_env.clitools import CommandError
+
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("baselines.experiments", "run the rule policy on one scenario and write figures"),
     "reproduce": ("baselines.experiments", "rerun the paper's experiments (§5)"),
     "sweep": ("baselines.sweep", "run the rule controller over a grid of its choices"),
-    "bench": ("swarm_env.bench", "measure speed; --peers times VMAS and MPE2 too"),
+    "bench": ("training.bench", "measure speed; --peers times VMAS and MPE2 too"),
     "train": ("training.train", "train PPO with Stable-Baselines3"),
     "evaluate": ("training.evaluate", "score policies on the paper's metrics"),
 }
@@ -42,7 +47,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     module = importlib.import_module(COMMANDS[name][0])
     entry = getattr(module, f"{name}_main", None) or module.main
-    return int(entry(rest) or 0)
+    try:
+        return int(entry(rest) or 0)
+    except CommandError as e:
+        print(f"swarm-env {name}: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

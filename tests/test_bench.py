@@ -11,7 +11,7 @@ import statistics
 
 import pytest
 
-from swarm_env import bench
+from training import bench
 
 
 def ppo_row(kind: str, wall: float, rollout: float, timesteps: int = 20480) -> dict:

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from baselines.experiments import EpisodeRecord
+from swarm_env.episode import EpisodeRecord
 from training import evaluate as ev
 
 # Small and short: every episode here takes a few hundredths of a second.

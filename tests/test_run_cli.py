@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from baselines.experiments import to_jsonable
 from swarm_env.cli import main
+from swarm_env.episode import to_jsonable
 
 
 def test_run_writes_its_figures_video_and_a_loadable_metrics_file(

@@ -4,7 +4,7 @@ Every policy (the rule controller, a learned SB3 model, a random or zero compara
 callable a user brings) is run through the PettingZoo API only: ``env.reset(seed=...)`` and
 ``env.step(action_dict)`` on ``swarm_env.flocking_v0.parallel_env``. The true state is read
 only for scoring, through ``env.unwrapped.metrics()`` (definitions in ``swarm_env.metrics``
-and docs/environment.md), recorded per step by ``baselines.experiments.run_episode``.
+and docs/environment.md), recorded per step by ``swarm_env.episode.run_episode``.
 
 Each (policy, scenario) is run over the same seeds, so every policy meets the same start
 positions. Each per-episode metric is summarised over seeds as a mean with a 95%
@@ -44,8 +44,9 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from baselines.experiments import EpisodeRecord, plot_neighbor_counts, run_episode, to_jsonable
+from baselines.experiments import plot_neighbor_counts
 from swarm_env import flocking_v0
+from swarm_env.episode import EpisodeRecord, run_episode, to_jsonable
 from swarm_env.params import FlockingParams
 from swarm_env.render import save_figure
 from swarm_env.scenarios import SCENARIOS
@@ -419,6 +420,11 @@ class CheckedPolicy:
         self.env = env
 
     @property
+    def behaviors(self) -> tuple[str, ...]:
+        """The wrapped policy's ``behaviors`` (empty if it has none)."""
+        return tuple(getattr(self.policy, "behaviors", ()))
+
+    @property
     def last_behavior(self) -> Any:
         """The wrapped policy's ``last_behavior`` (None if it has none)."""
         return getattr(self.policy, "last_behavior", None)
@@ -533,7 +539,7 @@ def evaluate_policies(
     Each episode makes a fresh env ``flocking_v0.parallel_env(**env_kwargs,
     scenario=scenario)``, builds its policy with ``factory(env)`` (seeded with the episode
     seed if it has ``seed``), resets with ``seed`` and steps until truncation, all through
-    the PettingZoo API (``baselines.experiments.run_episode``); metrics are recorded every
+    the PettingZoo API (``swarm_env.episode.run_episode``); metrics are recorded every
     ``record_every`` steps and at the end.
 
     Args:

@@ -1,6 +1,6 @@
 """Timing of the peer simulators, VMAS flocking and MPE2 simple_spread, for ``bench --peers``.
 
-Run as ``python -m swarm_env.peers --n 100`` with an interpreter that has ``vmas`` (and
+Run as ``python -m training.peers --n 100`` with an interpreter that has ``vmas`` (and
 torch) and ``mpe2`` installed; it prints one JSON line per measurement. The method is the
 one of the project's peer scripts (shared/peers/): a warm-up, then repeats of about
 ``--target-s`` seconds each, the median; random joint actions sampled before timing into a
@@ -18,7 +18,7 @@ from collections.abc import Callable, Sequence
 from importlib.metadata import version
 from typing import Any
 
-from swarm_env.bench import cycling, rates, time_ppo_learn, timed
+from training.bench import cycling, rates, time_ppo_learn, timed
 
 
 def bench_vmas_flocking(n: int, target_s: float, repeats: int, seed: int = 0) -> dict[str, Any]:
@@ -111,7 +111,7 @@ PEERS: dict[str, Callable[..., dict[str, Any]]] = {
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m swarm_env.peers", description=__doc__)
+    p = argparse.ArgumentParser(prog="python -m training.peers", description=__doc__)
     p.add_argument("--peer", choices=sorted(PEERS), required=True)
     p.add_argument("--n", type=int, required=True)
     p.add_argument("--repeats", type=int, default=3)

@@ -351,7 +351,7 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
 def in_subprocess(spec: dict[str, Any], python: str | None = None) -> dict[str, Any]:
     """Run ``worker(spec)`` (or a peer module) in a fresh interpreter; its JSON result."""
     if spec.get("kind") == "peer":
-        cmd = [python or sys.executable, "-m", "swarm_env.peers", "--peer", spec["peer"]]
+        cmd = [python or sys.executable, "-m", "training.peers", "--peer", spec["peer"]]
         cmd += ["--n", str(spec["n"]), "--repeats", str(spec["repeats"])]
         if "timesteps" in spec:
             cmd += ["--timesteps", str(spec["timesteps"])]
@@ -359,7 +359,7 @@ def in_subprocess(spec: dict[str, Any], python: str | None = None) -> dict[str, 
         else:
             cmd += ["--target-s", str(spec["target_s"])]
     else:
-        cmd = [sys.executable, "-m", "swarm_env.bench", "--worker", json.dumps(spec)]
+        cmd = [sys.executable, "-m", "training.bench", "--worker", json.dumps(spec)]
     done = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         tail = "\n".join(done.stderr.strip().splitlines()[-15:])

@@ -1,0 +1,105 @@
+"""What every ``swarm-env`` command shares: one-line errors, argument types, output folders.
+
+The rules, the same for ``run``, ``reproduce``, ``sweep``, ``bench``, ``train`` and
+``evaluate``:
+
+- **A bad input is one line and exit status 2.** A command raises ``CommandError`` (or its
+  parser rejects an argument); ``swarm_env.cli.main`` prints ``swarm-env CMD: message`` on
+  stderr and returns 2. No traceback, and nothing half-written: inputs and output folders
+  are checked before any work starts, and a folder is created only when there is something
+  to put in it.
+- **An output folder is never overwritten silently.** ``output_dir`` returns the folder
+  asked for if it does not exist or is empty; if it holds files, the next free
+  ``NAME_2``, ``NAME_3`` ... beside it (the command prints where it wrote), unless the user
+  passed ``--overwrite``, which writes into the folder as it is.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+from pathlib import Path
+from typing import NoReturn
+
+
+class CommandError(Exception):
+    """A user's mistake in a command's input; the message is one line naming the input."""
+
+
+class Parser(argparse.ArgumentParser):
+    """``argparse.ArgumentParser`` whose errors are one line (``prog: message``), exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: {message} (see --help)\n")
+
+
+def _number(text: str, kind: type, what: str, ok: object) -> int | float:
+    try:
+        value = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+    if kind is float and not (value == value and abs(value) != float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}")
+    if not ok(value):  # type: ignore[operator]
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}")
+    return value
+
+
+def nonnegative_int(text: str) -> int:
+    """argparse type: an int >= 0."""
+    return int(_number(text, int, "an int >= 0", lambda v: v >= 0))
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an int >= 1."""
+    return int(_number(text, int, "an int >= 1", lambda v: v >= 1))
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    return float(_number(text, float, "a finite number > 0", lambda v: v > 0))
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = path.absolute()
+    while not p.exists():
+        p = p.parent
+    return p
+
+
+def check_writable(path: Path, what: str = "--out") -> None:
+    """Raise ``CommandError`` unless a folder could be created (or written) at ``path``.
+
+    Probes by writing a temporary file in the nearest existing folder, then removes it, so
+    a read-only file system is found too (permission bits alone do not stop root).
+    """
+    if path.exists() and not path.is_dir():
+        raise CommandError(f"{what} {path}: exists and is not a folder")
+    base = _nearest_existing(path)
+    if not base.is_dir():
+        raise CommandError(f"{what} {path}: {base} is a file, so no folder can be made there")
+    try:
+        fd, probe = tempfile.mkstemp(dir=base, prefix=".swarm-env-probe-")
+    except OSError as e:
+        raise CommandError(f"{what} {path}: not writable ({e.strerror})") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+def output_dir(path: Path, *, overwrite: bool = False, what: str = "--out") -> Path:
+    """The folder a command should write: ``path``, or the next free ``path_K``.
+
+    See the module docstring for the rule. Checks that the folder can be written, creates
+    nothing: the caller makes it (``mkdir(parents=True, exist_ok=True)``) once its inputs
+    are validated.
+    """
+    check_writable(path, what)
+    if overwrite or not path.exists() or not any(path.iterdir()):
+        return path
+    k = 2
+    while True:
+        candidate = path.with_name(f"{path.name}_{k}")
+        if not candidate.exists() or (candidate.is_dir() and not any(candidate.iterdir())):
+            return candidate
+        k += 1

@@ -1,0 +1,202 @@
+"""The episode runner: any policy, through the PettingZoo API, with the paper's metrics.
+
+One policy-agnostic rollout serves ``swarm-env run``, the paper's experiments, the sweeps
+and the evaluation harness, so every policy (the rules, a learned model, random, zero) is
+scored by the same loop. It lives in ``swarm_env`` (not in ``baselines`` or ``training``)
+because it needs nothing above the environment: a policy is anything that satisfies
+``Policy``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Collection, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from swarm_env import metrics as M
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """What the runner needs of a policy: observations in, actions out, as PettingZoo dicts.
+
+    A policy may also have ``behaviors`` (the names of its behaviour codes) and
+    ``last_behavior`` (an (N,) int array of the codes it used in its last call); the runner
+    then counts them per step (the rule controller has both).
+    """
+
+    def __call__(self, observations: dict[str, np.ndarray], /) -> dict[str, Any]: ...
+
+
+PolicyFactory = Callable[[Any], Policy]
+"""Makes a policy for an env (the PettingZoo env it will act in)."""
+
+
+@dataclass
+class EpisodeRecord:
+    """Time series of one episode, one entry per recorded step (t = 0 is the reset)."""
+
+    scenario: str
+    n_robots: int
+    sensing_radius: float
+    seed: int
+    dt: float
+    t: list[int] = field(default_factory=list)
+    neighbor_histogram: list[list[int]] = field(default_factory=list)
+    mean_neighbors_at_du: list[float] = field(default_factory=list)
+    n_components: list[int] = field(default_factory=list)
+    distance_matrix_error: list[float] = field(default_factory=list)
+    goal_progress: list[float] = field(default_factory=list)
+    arrival_fraction: list[float] = field(default_factory=list)
+    min_pair_distance: list[float] = field(default_factory=list)
+    min_obstacle_clearance: list[float] = field(default_factory=list)
+    obstacle_contacts: list[int] = field(default_factory=list)
+    behavior_counts: list[list[int]] = field(default_factory=list)
+    # Robot-steps per behaviour over every step (behavior_counts holds recorded steps only).
+    behavior_totals: list[int] = field(default_factory=list)
+    episode_reward: float = 0.0
+    inside_obstacle: int = 0
+    final_positions: np.ndarray | None = None  # world positions after the last step
+
+    def append(self, metrics: dict[str, Any], behavior_counts: Sequence[int]) -> None:
+        self.t.append(int(metrics["t"]))
+        self.neighbor_histogram.append([int(v) for v in metrics["neighbor_histogram"]])
+        for key in (
+            "mean_neighbors_at_du",
+            "distance_matrix_error",
+            "goal_progress",
+            "arrival_fraction",
+            "min_pair_distance",
+            "min_obstacle_clearance",
+        ):
+            getattr(self, key).append(float(metrics[key]))
+        self.n_components.append(int(metrics["n_components"]))
+        self.obstacle_contacts.append(int(metrics["obstacle_contacts"]))
+        self.behavior_counts.append([int(v) for v in behavior_counts])
+
+    def summary(self) -> dict[str, Any]:
+        """Scalar results of the episode."""
+        splits, merges = M.split_merge_events(self.n_components)
+        arrival = np.asarray(self.arrival_fraction)
+        reached = np.flatnonzero(arrival >= 0.9)
+        final_hist = self.neighbor_histogram[-1]
+        return {
+            "scenario": self.scenario,
+            "n_robots": self.n_robots,
+            "sensing_radius": self.sensing_radius,
+            "seed": self.seed,
+            "steps": self.t[-1],
+            "episode_reward_per_robot": self.episode_reward / self.n_robots,
+            "final_mean_neighbors_at_du": self.mean_neighbors_at_du[-1],
+            "final_neighbor_histogram": final_hist,
+            "final_distance_matrix_error": self.distance_matrix_error[-1],
+            "final_n_components": self.n_components[-1],
+            "max_n_components": max(self.n_components),
+            "splits": splits,
+            "merges": merges,
+            "obstacle_contacts": self.obstacle_contacts[-1],
+            "robot_steps_inside_obstacle": self.inside_obstacle,
+            "min_pair_distance": float(np.min(self.min_pair_distance)),
+            "min_obstacle_clearance": float(np.min(self.min_obstacle_clearance)),
+            "final_goal_progress": self.goal_progress[-1],
+            "final_arrival_fraction": self.arrival_fraction[-1],
+            "time_to_90pct_arrival_s": (
+                float(self.t[reached[0]] * self.dt) if len(reached) else None
+            ),
+        }
+
+
+def run_episode(
+    env_kwargs: dict[str, Any],
+    seed: int,
+    policy_factory: PolicyFactory,
+    record_every: int = 1,
+    frame_every: int = 0,
+    progress: bool = False,
+    positions: np.ndarray | None = None,
+    record_at: Collection[int] = (),
+) -> tuple[EpisodeRecord, list[np.ndarray]]:
+    """Run one episode of ``policy_factory(env)`` and record its metrics.
+
+    Uses only the PettingZoo API for acting; the true positions are read for the metrics.
+    Metrics are recorded at the reset, every ``record_every`` steps, at the steps in
+    ``record_at`` and at the end. Frames are rendered every ``frame_every`` steps (0: none).
+    """
+    from swarm_env import flocking_v0
+
+    kwargs = dict(env_kwargs)
+    if frame_every:
+        kwargs["render_mode"] = "rgb_array"
+    env = flocking_v0.parallel_env(**kwargs)
+    policy = policy_factory(env)
+    options = {"positions": positions} if positions is not None else None
+    obs, _ = env.reset(seed=seed, options=options)
+    raw = env.unwrapped
+    p = raw.params
+    scenario_name = p.scenario.name
+    rec = EpisodeRecord(scenario_name, p.n_robots, p.sensing_radius, seed, p.dt)
+    n_behaviors = len(getattr(policy, "behaviors", ()))
+    rec.append(raw.metrics(), [0] * n_behaviors)
+    totals = np.zeros(n_behaviors, dtype=np.int64)
+    extra = set(record_at)
+    frames: list[np.ndarray] = []
+    if frame_every:
+        frames.append(raw.render())
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=p.max_cycles, desc=f"{scenario_name} N={p.n_robots}", unit="step")
+    while env.agents:
+        actions = policy(obs)
+        obs, rewards, _, _, _ = env.step(actions)
+        rec.episode_reward += float(sum(rewards.values()))
+        rec.inside_obstacle += int(raw.world.field.contains(raw.world.positions).sum())
+        behavior = getattr(policy, "last_behavior", None)
+        counts = (
+            np.bincount(np.asarray(behavior), minlength=n_behaviors)
+            if behavior is not None
+            else np.zeros(n_behaviors, dtype=np.int64)
+        )
+        totals += counts
+        if raw.t % record_every == 0 or raw.t in extra or not env.agents:
+            rec.append(raw.metrics(), counts.tolist())
+        if frame_every and (raw.t % frame_every == 0 or not env.agents):
+            colors = np.asarray(behavior) if behavior is not None else None
+            caption = f"{scenario_name}  t = {raw.t * p.dt:5.1f} s   swarms: {rec.n_components[-1]}"
+            frames.append(render_with(raw, colors, caption))
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    rec.behavior_totals = totals.tolist()
+    rec.final_positions = raw.world.positions.copy()
+    env.close()
+    return rec, frames
+
+
+def render_with(raw: Any, colors: np.ndarray | None, caption: str) -> np.ndarray:
+    from swarm_env.render import render_frame
+
+    return render_frame(raw.render_spec(colors=colors, caption=caption))
+
+
+# ---- plots ---------------------------------------------------------------------------------
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Plain JSON data from records: arrays become (nested) lists, NumPy scalars Python
+    numbers, and non-finite floats None (JSON has no NaN or inf)."""
+    if isinstance(obj, dict):
+        return {k: to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.generic):  # a NumPy scalar: its Python twin
+        return to_jsonable(obj.item())
+    if isinstance(obj, float):
+        return obj if np.isfinite(obj) else None
+    return obj
