@@ -2,8 +2,9 @@
 
 The environment builds a :class:`RenderSpec` from its world each time it renders and passes
 it to :func:`render_frame`, which returns an ``(H, W, 3)`` ``uint8`` array. Nothing here
-reads or changes the world, so rendering can never alter a rollout (the pistonball fault in
-``shared/STYLE.md``: observations must not come from the renderer).
+reads or changes the world, so rendering can never alter a rollout, and no observation
+ever comes from the renderer (the fault of PettingZoo's pistonball, whose observations are
+read from its frames).
 
 Drawing is headless and fast: obstacles, the sensing circle and text go through PIL's
 ``ImageDraw``; robots and links, whose count grows with N, are stamped into the pixel array
