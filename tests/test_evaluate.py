@@ -1,10 +1,12 @@
-"""Tests of the evaluation harness (training/evaluate.py): CIs, ordering, errors, CLI files."""
+"""Tests of the evaluation harness (``swarm-env evaluate``): CIs, ordering, errors, CLI files."""
 
 from __future__ import annotations
 
 import csv
 import json
 import math
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -12,12 +14,32 @@ from typing import Any
 import numpy as np
 import pytest
 
+from swarm_env import cli
 from swarm_env.episode import EpisodeRecord
 from training import evaluate as ev
 
 # Small and short: every episode here takes a few hundredths of a second.
 SMALL = {"n_robots": 8, "max_cycles": 20}
 FAST_CI = 2000  # fewer resamples where the exact interval does not matter
+
+
+def run_cli(argv: list[str]) -> int:
+    """``swarm-env evaluate ARGV`` as the console script runs it: its exit status."""
+    try:
+        return cli.main(["evaluate", *argv])
+    except SystemExit as e:  # argparse's errors
+        return int(e.code or 0)
+
+
+@pytest.fixture
+def no_episodes(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Fail the test if the harness runs an episode: bad inputs must be found first."""
+
+    def run_episode(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError("an episode ran before the bad input was found")
+
+    # Patched where evaluate_policies looks it up, wherever that function lives.
+    monkeypatch.setattr(sys.modules[ev.evaluate_policies.__module__], "run_episode", run_episode)
 
 
 class GoalPolicy:
@@ -289,20 +311,95 @@ def test_cli_writes_table_files_and_plots(tmp_path: Path, capsys: pytest.Capture
         (["--policies", "/nonexistent/m.zip"], "does not exist"),
         (["--policies", "zero", "zero"], "named twice"),
         (["--scenarios", "nowhere"], "unknown scenario"),
-        (["--n-robots", "0"], "n_robots must be"),
+        (["--n-robots", "0"], "--n-robots: '0' is not an int >= 1"),
+        (["--max-cycles", "-1"], "--max-cycles: '-1' is not an int >= 1"),
+        (["--seeds", "0", "-1"], "--seeds: '-1' is not an int >= 0"),
+        (["--seeds", "x"], "--seeds: 'x' is not an int >= 0"),
         (["--n-seeds", "0"], "--n-seeds"),
+        (["--record-every", "0"], "--record-every"),
+        (["--resamples", "0"], "--resamples"),
+        (["--ci-seed", "-1"], "--ci-seed"),
+        (["--sensing-radius", "nan"], "--sensing-radius"),
         (["--tb-logdir", "/nonexistent/tb"], "not a folder"),
         (["--no-such-flag"], "unrecognized arguments"),
-        (["--confidence", "2"], "confidence"),
+        (["--confidence", "2"], "--confidence: '2' is not a number in (0, 1)"),
+        (["--confidence", "0"], "--confidence"),
     ],
 )
-def test_cli_bad_arguments_exit_2(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], message: str
+def test_cli_bad_arguments_exit_2_before_any_episode(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    no_episodes: None,
+    extra: list[str],
+    message: str,
 ):
     argv = _cli_args(tmp_path / "eval", *extra)
-    assert ev.main(argv) == 2
-    assert message in capsys.readouterr().err
-    assert not (tmp_path / "eval").exists()  # nothing ran
+    assert run_cli(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert len(err.strip().splitlines()) == 1, err  # one line, no traceback
+    assert not (tmp_path / "eval").exists()  # nothing written
+
+
+def test_cli_out_that_cannot_be_a_folder_exits_2_before_any_episode(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], no_episodes: None
+):
+    a_file = tmp_path / "taken"
+    a_file.write_text("not a folder")
+    for out in (a_file, a_file / "eval"):
+        assert run_cli(_cli_args(out, "--policies", "zero")) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"swarm-env evaluate: --out {out}") and len(err.splitlines()) == 1
+    assert a_file.read_text() == "not a folder"
+
+
+def test_cli_never_overwrites_an_output_folder_silently(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+):
+    out = tmp_path / "eval"
+    out.mkdir()
+    (out / "results.md").write_text("an earlier result")
+    argv = _cli_args(out, "--policies", "zero", "--scenarios", "open", "--no-plots")
+    assert run_cli(argv) == 0
+    assert (out / "results.md").read_text() == "an earlier result"
+    second = tmp_path / "eval_2"
+    assert (second / "results.md").is_file()
+    assert f"wrote {second}/" in capsys.readouterr().out
+    # --overwrite writes into the folder asked for.
+    assert run_cli([*argv, "--overwrite"]) == 0
+    assert (out / "results.md").read_text().startswith("# Evaluation results")
+    assert f"wrote {out}/" in capsys.readouterr().out
+    assert not (tmp_path / "eval_3").exists()
+
+
+def test_python_api_refuses_bad_seeds_before_any_episode(no_episodes: None):
+    zero = {"zero": ev.builtin_policy("zero")}
+    for seeds, message in (([0, -1], "seed must be an int >= 0, got -1"), ([1.5], "got 1.5")):
+        with pytest.raises(ValueError, match=message):
+            ev.evaluate_policies(zero, ["open"], seeds, SMALL, progress=False)
+    with pytest.raises(ValueError, match="no seeds"):
+        ev.evaluate_policies(zero, ["open"], [], SMALL, progress=False)
+
+
+def test_numpy_integer_seeds_are_seeds():
+    zero = {"zero": ev.builtin_policy("zero")}
+    res = ev.evaluate_policies(zero, ["open"], np.arange(2), SMALL, progress=False)
+    assert res.seeds == [0, 1] and all(type(s) is int for s in res.seeds)
+
+
+def test_module_entry_point_prints_one_line(tmp_path: Path):
+    a_file = tmp_path / "taken"
+    a_file.write_text("")
+    done = subprocess.run(
+        [sys.executable, "-m", "training.evaluate", "--policies", "zero", "--out", str(a_file)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        f"swarm-env evaluate: --out {a_file}: exists and is not a folder"
+    ]
 
 
 # ---- a saved SB3 model ------------------------------------------------------------------------
@@ -357,7 +454,7 @@ def test_a_saved_sb3_model_is_evaluated_from_its_zip(
     assert ev.main([*base, "--policies", f"model:{run}", "zero"]) == 0
     assert (out / "results.csv").is_file()
     with pytest.warns(UserWarning, match=r"n_neighbors=16 \(here 4\)"):
-        assert ev.main([*base, "--policies", spec, "--n-neighbors", "4"]) == 2
+        assert run_cli([*base, "--policies", spec, "--n-neighbors", "4"]) == 2
     assert f"policy {spec!r} expects observations of shape" in capsys.readouterr().err
 
 

@@ -1,0 +1,391 @@
+"""The evaluation harness: every policy on every scenario and seed, summarised over seeds.
+
+Every policy is run through the PettingZoo API only, ``env.reset(seed=...)`` and
+``env.step(action_dict)`` on ``swarm_env.flocking_v0.parallel_env``, by
+``swarm_env.episode.run_episode``; the true state is read only for scoring, through
+``env.unwrapped.metrics()`` (definitions in ``swarm_env.metrics`` and docs/environment.md).
+
+Each (policy, scenario) is run over the same seeds, so every policy meets the same start
+positions. Each per-episode metric (``METRICS``) is summarised over seeds as a mean with a
+95% percentile-bootstrap confidence interval (``bootstrap_ci``; 10,000 resamples drawn by a
+seeded generator, so the interval is reproducible).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from swarm_env.checks import as_float, as_int
+from swarm_env.episode import EpisodeRecord, PolicyFactory, run_episode, to_jsonable
+from swarm_env.params import FlockingParams
+from swarm_env.scenarios import SCENARIOS
+from training.policy_specs import checked_factory
+
+CI_METHOD = "percentile bootstrap of the mean over seeds"
+DEFAULT_SEEDS = (0, 1, 2, 3, 4)
+DEFAULT_RESAMPLES = 10_000
+
+
+class MetricSpec(NamedTuple):
+    """One reported per-episode metric."""
+
+    key: str
+    label: str
+    better: str  # "higher", "lower" or "" (neither): shown as an arrow in the tables
+
+
+METRICS: tuple[MetricSpec, ...] = (
+    MetricSpec("episode_reward_per_robot", "episode reward per robot", "higher"),
+    MetricSpec("final_mean_neighbors_at_du", "neighbours at d_u, final", "higher"),
+    MetricSpec("time_mean_neighbors_at_du", "neighbours at d_u, time-mean", "higher"),
+    MetricSpec("final_distance_matrix_error", "Distance-Matrix error, final", "lower"),
+    MetricSpec("time_mean_distance_matrix_error", "Distance-Matrix error, time-mean", "lower"),
+    MetricSpec("final_n_components", "swarms, final", "lower"),
+    MetricSpec("max_n_components", "swarms, max", "lower"),
+    MetricSpec("splits", "split events", ""),
+    MetricSpec("merges", "merge events", ""),
+    MetricSpec("obstacle_contacts", "obstacle contacts (robot-steps)", "lower"),
+    MetricSpec("min_pair_distance", "min pair distance", "higher"),
+    MetricSpec("final_goal_progress", "goal progress, final (d_u)", "higher"),
+    MetricSpec("final_arrival_fraction", "arrival fraction, final", "higher"),
+    MetricSpec("reached_90pct_arrival", "episodes reaching 90% arrival", "higher"),
+    MetricSpec("time_to_90pct_arrival_s", "time to 90% arrival (s)", "lower"),
+)
+METRIC_KEYS: tuple[str, ...] = tuple(m.key for m in METRICS)
+
+
+# ---- confidence intervals -------------------------------------------------------------------
+class MetricSummary(NamedTuple):
+    """Mean of a metric over episodes with its confidence interval [low, high].
+
+    ``n`` is the number of finite values the summary is over (an episode can lack a value,
+    e.g. the time to 90% arrival of an episode that never got there); all NaN if n = 0.
+    """
+
+    mean: float
+    low: float
+    high: float
+    n: int
+
+
+def bootstrap_ci(
+    values: ArrayLike,
+    *,
+    confidence: float = 0.95,
+    n_resamples: int = DEFAULT_RESAMPLES,
+    seed: int = 0,
+) -> MetricSummary:
+    """Mean and percentile-bootstrap confidence interval of the mean.
+
+    Definition: drop non-finite values (n left); draw ``n_resamples`` resamples of size n
+    with replacement from them with ``numpy.random.default_rng(seed)``; the interval is the
+    ``(1 − confidence)/2`` and ``(1 + confidence)/2`` quantiles (numpy's default linear
+    interpolation) of the resample means (Efron & Tibshirani 1993, §13.3). The same seed and
+    data give the same interval. Identical values give a zero-width interval; n = 1 gives
+    ``low = high = mean``; n = 0 gives NaN everywhere.
+
+    Args:
+        values: per-episode values (1-D).
+        confidence: the interval's nominal coverage, in (0, 1).
+        n_resamples: bootstrap resamples, >= 1.
+        seed: seed of the resampling generator.
+
+    Returns:
+        ``MetricSummary(mean, low, high, n)``.
+    """
+    confidence = as_float("confidence", confidence, gt=0.0, lt=1.0)
+    n_resamples = as_int("n_resamples", n_resamples, ge=1)
+    x = np.asarray(values, dtype=np.float64).reshape(-1)
+    x = x[np.isfinite(x)]
+    n = len(x)
+    if n == 0:
+        return MetricSummary(math.nan, math.nan, math.nan, 0)
+    mean = float(x.mean())
+    if n == 1 or np.all(x == x[0]):
+        # Every resample mean equals the mean; skip the draw (and its rounding).
+        return MetricSummary(mean, mean, mean, n)
+    rng = np.random.default_rng(seed)
+    # Resample means computed as one (n_resamples, n) gather: no loop over resamples.
+    means = x[rng.integers(0, n, size=(n_resamples, n))].mean(axis=1)
+    alpha = (1.0 - confidence) / 2.0
+    low, high = np.quantile(means, [alpha, 1.0 - alpha])
+    return MetricSummary(mean, float(low), float(high), n)
+
+
+# ---- per-episode metrics --------------------------------------------------------------------
+def _finite_mean(values: Sequence[float]) -> float:
+    a = np.asarray(values, dtype=np.float64)
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if a.size else math.nan
+
+
+def episode_metrics(rec: EpisodeRecord) -> dict[str, float]:
+    """The scalar metrics of one recorded episode (the keys of ``METRICS``).
+
+    Final values are those of the last recorded state; time-means average the recorded
+    states after the reset (t >= 1; the start state is the same for every policy, so it is
+    left out), skipping states where the metric is undefined (NaN). The rest comes from
+    ``EpisodeRecord.summary`` (split/merge events, min pair distance over the episode, time
+    to 90% arrival: the first recorded time with ``arrival_fraction >= 0.9``, NaN if never).
+    """
+    s = rec.summary()
+    time_to = s["time_to_90pct_arrival_s"]
+    out: dict[str, float] = {
+        "episode_reward_per_robot": float(s["episode_reward_per_robot"]),
+        "final_mean_neighbors_at_du": float(s["final_mean_neighbors_at_du"]),
+        "time_mean_neighbors_at_du": _finite_mean(rec.mean_neighbors_at_du[1:]),
+        "final_distance_matrix_error": float(s["final_distance_matrix_error"]),
+        "time_mean_distance_matrix_error": _finite_mean(rec.distance_matrix_error[1:]),
+        "final_n_components": float(s["final_n_components"]),
+        "max_n_components": float(s["max_n_components"]),
+        "splits": float(s["splits"]),
+        "merges": float(s["merges"]),
+        "obstacle_contacts": float(s["obstacle_contacts"]),
+        "min_pair_distance": float(s["min_pair_distance"]),
+        "final_goal_progress": float(s["final_goal_progress"]),
+        "final_arrival_fraction": float(s["final_arrival_fraction"]),
+        "reached_90pct_arrival": 0.0 if time_to is None else 1.0,
+        "time_to_90pct_arrival_s": math.nan if time_to is None else float(time_to),
+    }
+    return out
+
+
+# ---- the harness ------------------------------------------------------------------------------
+@dataclass
+class EvaluationResults:
+    """What ``evaluate_policies`` measured.
+
+    Attributes:
+        policies, scenarios, seeds: what was run, in order.
+        env_kwargs: the env keywords shared by every episode (besides ``scenario``).
+        records: the per-step ``EpisodeRecord`` of every episode, per (policy, scenario),
+            in seed order.
+        episodes: one row per episode: ``policy``, ``scenario``, ``seed`` and the metrics.
+        summary: per (policy, scenario, metric) the mean and CI over seeds.
+        ci: how the intervals were computed (method, confidence, resamples, seed).
+    """
+
+    policies: list[str]
+    scenarios: list[str]
+    seeds: list[int]
+    env_kwargs: dict[str, Any]
+    records: dict[tuple[str, str], list[EpisodeRecord]] = field(default_factory=dict)
+    episodes: list[dict[str, Any]] = field(default_factory=list)
+    summary: dict[tuple[str, str, str], MetricSummary] = field(default_factory=dict)
+    ci: dict[str, Any] = field(default_factory=dict)
+
+    def get(self, policy: str, scenario: str, metric: str) -> MetricSummary:
+        """The summary of one metric of one policy on one scenario."""
+        return self.summary[(policy, scenario, metric)]
+
+    def summary_rows(self) -> list[dict[str, Any]]:
+        """The summary as flat rows (CSV/JSON): policy, scenario, metric, mean, CI, n."""
+        return [
+            {
+                "policy": p,
+                "scenario": s,
+                "metric": m,
+                "mean": v.mean,
+                "ci_low": v.low,
+                "ci_high": v.high,
+                "n": v.n,
+                "n_episodes": len(self.seeds),
+            }
+            for (p, s, m), v in self.summary.items()
+        ]
+
+    def to_json(self) -> dict[str, Any]:
+        """Everything but the per-step records, JSON-ready (NaN and inf become null)."""
+        return to_jsonable(
+            {
+                "policies": self.policies,
+                "scenarios": self.scenarios,
+                "seeds": self.seeds,
+                "env_kwargs": {k: v for k, v in self.env_kwargs.items() if _jsonable(v)},
+                "ci": self.ci,
+                "metrics": {m.key: {"label": m.label, "better": m.better} for m in METRICS},
+                "summary": self.summary_rows(),
+                "episodes": self.episodes,
+            }
+        )
+
+
+def _jsonable(value: Any) -> bool:
+    return isinstance(value, (str, int, float, bool, type(None), list, dict))
+
+
+class EvaluationPlan(NamedTuple):
+    """What ``evaluate_policies`` will run, validated: nothing here can fail later but a
+    policy."""
+
+    names: list[str]
+    scenarios: list[str]
+    seeds: list[int]
+    env_kwargs: dict[str, Any]
+
+
+def check_seeds(seeds: Iterable[object]) -> list[int]:
+    """``seeds`` as a non-empty list of ints >= 0 (``reset(seed=)`` takes no other), or
+    ``ValueError`` naming the first bad one."""
+    out = [as_int("seed", s, ge=0) for s in seeds]
+    if not out:
+        raise ValueError("no seeds to evaluate")
+    return out
+
+
+def plan_evaluation(
+    policies: Mapping[str, PolicyFactory],
+    scenarios: Iterable[str],
+    seeds: Iterable[int],
+    env_kwargs: Mapping[str, Any] | None,
+    *,
+    record_every: int,
+    confidence: float,
+    n_resamples: int,
+) -> EvaluationPlan:
+    """Check every argument of ``evaluate_policies`` before any episode runs.
+
+    Raises ``ValueError`` (``TypeError`` for an unknown env keyword) naming the bad input.
+    """
+    names = list(policies)
+    scenario_list = list(scenarios)
+    kwargs = dict(env_kwargs or {})
+    if not names:
+        raise ValueError("no policies to evaluate")
+    if not scenario_list:
+        raise ValueError("no scenarios to evaluate")
+    seed_list = check_seeds(seeds)
+    if "scenario" in kwargs:
+        raise ValueError("pass scenarios in `scenarios`, not in env_kwargs")
+    if "render_mode" in kwargs:
+        raise ValueError("render_mode is not used by the evaluation; leave it out")
+    unknown = [s for s in scenario_list if s not in SCENARIOS]
+    if unknown:
+        raise ValueError(f"unknown scenario(s) {unknown}; known: {sorted(SCENARIOS)}")
+    as_int("record_every", record_every, ge=1)
+    for scenario in scenario_list:  # bad env keywords fail here, before any episode runs
+        FlockingParams.from_kwargs(**kwargs, scenario=scenario)
+    bootstrap_ci([0.0, 1.0], confidence=confidence, n_resamples=n_resamples)  # validates
+    return EvaluationPlan(names, scenario_list, seed_list, kwargs)
+
+
+def run_episodes(
+    plan: EvaluationPlan,
+    policies: Mapping[str, PolicyFactory],
+    results: EvaluationResults,
+    *,
+    record_every: int,
+    progress: bool,
+) -> None:
+    """Run every (policy, scenario, seed) of ``plan``; fill ``results.records`` and
+    ``results.episodes`` (one row per episode, in run order)."""
+    from tqdm import tqdm
+
+    total = len(plan.names) * len(plan.scenarios) * len(plan.seeds)
+    bar = tqdm(total=total, desc="evaluate", unit="episode", disable=not progress)
+    try:
+        for name in plan.names:
+            for scenario in plan.scenarios:
+                bar.set_postfix_str(f"{name} on {scenario}")
+                records: list[EpisodeRecord] = []
+                for seed in plan.seeds:
+                    rec, _ = run_episode(
+                        {**plan.env_kwargs, "scenario": scenario},
+                        seed,
+                        policy_factory=checked_factory(name, policies[name], seed),
+                        record_every=record_every,
+                    )
+                    records.append(rec)
+                    row: dict[str, Any] = {"policy": name, "scenario": scenario, "seed": seed}
+                    row.update(episode_metrics(rec))
+                    results.episodes.append(row)
+                    bar.update(1)
+                results.records[(name, scenario)] = records
+    finally:
+        bar.close()
+
+
+def summarise(
+    results: EvaluationResults, *, confidence: float, n_resamples: int, ci_seed: int
+) -> None:
+    """Fill ``results.summary``: per (policy, scenario, metric) the mean and bootstrap CI
+    over the episodes' values."""
+    for name in results.policies:
+        for scenario in results.scenarios:
+            rows = [
+                r for r in results.episodes if r["policy"] == name and r["scenario"] == scenario
+            ]
+            for key in METRIC_KEYS:
+                results.summary[(name, scenario, key)] = bootstrap_ci(
+                    [r[key] for r in rows],
+                    confidence=confidence,
+                    n_resamples=n_resamples,
+                    seed=ci_seed,
+                )
+
+
+def evaluate_policies(
+    policies: Mapping[str, PolicyFactory],
+    scenarios: Iterable[str],
+    seeds: Iterable[int] = DEFAULT_SEEDS,
+    env_kwargs: Mapping[str, Any] | None = None,
+    *,
+    record_every: int = 1,
+    confidence: float = 0.95,
+    n_resamples: int = DEFAULT_RESAMPLES,
+    ci_seed: int = 0,
+    progress: bool = True,
+) -> EvaluationResults:
+    """Run every policy on every scenario and seed and summarise the metrics over seeds.
+
+    Each episode makes a fresh env ``flocking_v0.parallel_env(**env_kwargs,
+    scenario=scenario)``, builds its policy with ``factory(env)`` (seeded with the episode
+    seed if it has ``seed``), resets with ``seed`` and steps until truncation, all through
+    the PettingZoo API (``swarm_env.episode.run_episode``); metrics are recorded every
+    ``record_every`` steps and at the end. Every argument is checked before the first
+    episode (``plan_evaluation``).
+
+    Args:
+        policies: display name -> policy factory (``factory(env) -> policy``).
+        scenarios: scenario names (``swarm_env.scenarios.SCENARIOS``).
+        seeds: episode seeds, ints >= 0; every (policy, scenario) runs all of them.
+        env_kwargs: ``FlockingParams`` keywords shared by all episodes (not ``scenario``).
+        record_every: record the metrics every k steps (1: every step).
+        confidence: CI coverage. n_resamples, ci_seed: the bootstrap's (``bootstrap_ci``).
+        progress: show a tqdm bar over episodes (on stderr).
+
+    Returns:
+        ``EvaluationResults``.
+
+    Raises:
+        ValueError: bad arguments (no policy, unknown scenario, a negative seed, bad env
+            keyword value, ...).
+        TypeError: an unknown env keyword.
+        PolicyError: a policy broke the API; the message names it.
+    """
+    plan = plan_evaluation(
+        policies,
+        scenarios,
+        seeds,
+        env_kwargs,
+        record_every=record_every,
+        confidence=confidence,
+        n_resamples=n_resamples,
+    )
+    results = EvaluationResults(plan.names, plan.scenarios, plan.seeds, plan.env_kwargs)
+    results.ci = {
+        "method": CI_METHOD,
+        "confidence": confidence,
+        "n_resamples": n_resamples,
+        "seed": ci_seed,
+        "quantiles": "numpy.quantile, linear interpolation",
+    }
+    run_episodes(plan, policies, results, record_every=record_every, progress=progress)
+    summarise(results, confidence=confidence, n_resamples=n_resamples, ci_seed=ci_seed)
+    return results

@@ -1,0 +1,274 @@
+"""Policies named on the command line, and the guard that names a policy when it breaks.
+
+A policy spec is a built-in name (``BUILTIN_POLICIES``), ``model:PATH`` or a path ending in
+``.zip`` (a saved Stable-Baselines3 model; ``PATH`` may be a run folder holding
+``model.zip``). ``policy_from_spec`` turns it into a policy factory, ``factory(env) ->
+policy``, the contract of ``swarm_env.episode.PolicyFactory``; every fault of a spec (an
+unknown name, a missing or unloadable file) is found here, before any episode runs.
+
+``checked_factory`` wraps a factory so that a policy which raises, or returns actions the
+env rejects, becomes a ``PolicyError`` naming the policy.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+import warnings
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.simple import RandomPolicy, ZeroPolicy
+from swarm_env.episode import Policy, PolicyFactory
+from swarm_env.params import FlockingParams
+
+BUILTIN_POLICIES: dict[str, str] = {
+    "rules": "the paper's rule controller (baselines.LeeChongPolicy)",
+    "random": "uniform random actions in [-1, 1]^2, seeded per episode",
+    "zero": "every robot stays put (action (0, 0))",
+}
+MODEL_PREFIX = "model:"
+
+
+class PolicyError(ValueError):
+    """A policy broke the API (raised, or returned actions the env rejects); names it."""
+
+
+def _rules_factory(env: Any) -> Policy:
+    from baselines import LeeChongPolicy
+
+    return LeeChongPolicy(env)
+
+
+def builtin_policy(name: str) -> PolicyFactory:
+    """The factory of a built-in policy: ``"rules"``, ``"random"`` or ``"zero"``."""
+    factories: dict[str, PolicyFactory] = {
+        "rules": _rules_factory,
+        "random": RandomPolicy,
+        "zero": ZeroPolicy,
+    }
+    if name not in factories:
+        raise ValueError(f"unknown built-in policy {name!r}; known: {sorted(factories)}")
+    return factories[name]
+
+
+class SB3Policy:
+    """A Stable-Baselines3 model acting per robot, with parameter sharing.
+
+    All robots' observations are stacked into one ``(N, obs_dim)`` batch and passed to
+    ``model.predict(batch, deterministic=True)``, which returns ``(N, 2)`` actions (already
+    clipped to the action space by SB3). ``obs_normalizer`` (e.g. a loaded ``VecNormalize``'s
+    ``normalize_obs``), if given, is applied first, for a model trained on normalised input.
+    """
+
+    def __init__(
+        self,
+        model: Any,
+        env: Any,
+        name: str = "model",
+        obs_normalizer: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> None:
+        obs_dim = env.unwrapped.params.obs_dim
+        model_shape = tuple(getattr(model.observation_space, "shape", ()) or ())
+        if model_shape != (obs_dim,):
+            raise PolicyError(
+                f"policy {name!r} expects observations of shape {model_shape}, the env gives "
+                f"({obs_dim},): match n_neighbors/n_lidar_rays to the model's training config"
+            )
+        action_shape = tuple(getattr(model.action_space, "shape", ()) or ())
+        if action_shape != (2,):
+            raise PolicyError(f"policy {name!r} has action shape {action_shape}, not (2,)")
+        self.model = model
+        self.obs_normalizer = obs_normalizer
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Observation dict -> action dict, one batched ``predict`` for all robots."""
+        keys = list(observations)
+        if not keys:
+            return {}
+        batch = np.stack([observations[a] for a in keys])
+        if self.obs_normalizer is not None:
+            batch = self.obs_normalizer(batch)
+        actions, _ = self.model.predict(batch, deterministic=True)
+        return dict(zip(keys, np.asarray(actions)))
+
+
+def resolve_model_path(spec: str) -> Path:
+    """The model zip of a policy spec: ``model:PATH`` or ``PATH.zip``; a run folder holding
+    ``model.zip`` also works. Raises ``FileNotFoundError`` if there is no such file."""
+    raw = spec[len(MODEL_PREFIX) :] if spec.startswith(MODEL_PREFIX) else spec
+    path = Path(raw).expanduser()
+    if path.is_dir():
+        path = path / "model.zip"
+    if not path.is_file():
+        raise FileNotFoundError(f"policy {spec!r}: model file {str(path)!r} does not exist")
+    return path
+
+
+def read_run_config(model_path: Path) -> dict[str, Any]:
+    """The training config saved beside a model (``config.toml`` or ``config.json``), or {}.
+
+    Raises ``ValueError`` naming the file if it cannot be read or parsed."""
+    for name in ("config.toml", "config.json"):
+        path = model_path.parent / name
+        if path.is_file():
+            try:
+                text = path.read_text(encoding="utf-8")
+                data = tomllib.loads(text) if name.endswith(".toml") else json.loads(text)
+            except (OSError, ValueError) as e:  # unreadable, not UTF-8, not TOML/JSON
+                raise ValueError(f"the run config {str(path)!r} cannot be read: {e}") from e
+            return data if isinstance(data, dict) else {}
+    return {}
+
+
+def _find_key(config: Mapping[str, Any], key: str) -> Any:
+    """The first value of ``key`` in a nested config (breadth first), or None."""
+    queue: list[Mapping[str, Any]] = [config]
+    while queue:
+        node = queue.pop(0)
+        if key in node and not isinstance(node[key], Mapping):
+            return node[key]
+        queue.extend(v for v in node.values() if isinstance(v, Mapping))
+    return None
+
+
+def model_policy(spec: str) -> PolicyFactory:
+    """The factory of a saved SB3 model (``model:PATH`` or ``PATH.zip``), loaded once.
+
+    The algorithm class is read from the config beside the model (key ``algo`` or
+    ``algorithm``; default PPO, what ``training/train.py`` trains). The config's ``[env]``
+    table is compared with each evaluation env (``observation_mismatch``), with a warning if
+    the observations differ. Raises ``FileNotFoundError`` for a missing file and
+    ``ValueError`` for a file SB3 cannot load.
+    """
+    path = resolve_model_path(spec)
+    try:
+        import stable_baselines3 as sb3
+    except ImportError as e:  # the train extra is optional
+        raise ValueError(
+            f"policy {spec!r}: stable-baselines3 is not installed (pip install '.[train]')"
+        ) from e
+    config = read_run_config(path)
+    algo_name = str(_find_key(config, "algo") or _find_key(config, "algorithm") or "PPO")
+    algo = getattr(sb3, algo_name.upper(), None)
+    if algo is None:
+        raise ValueError(f"policy {spec!r}: unknown SB3 algorithm {algo_name!r} in its config")
+    try:
+        model = algo.load(str(path), device="cpu")
+    except Exception as e:  # a corrupt or foreign zip: any loader error is a bad argument
+        raise ValueError(f"policy {spec!r}: cannot load {str(path)!r}: {e}") from e
+    trained_env = config.get("env", {}) if isinstance(config.get("env"), Mapping) else {}
+    warned = False
+
+    def factory(env: Any) -> Policy:
+        nonlocal warned
+        if not warned:
+            warned = True
+            differ = observation_mismatch(trained_env, env.unwrapped.params)
+            if differ:
+                warnings.warn(
+                    f"policy {spec!r} was trained with {differ}; it sees other observations "
+                    "here (pass the same --frame/--sensing-radius/... to compare like with like)",
+                    stacklevel=2,
+                )
+        return SB3Policy(model, env, name=spec)
+
+    return factory
+
+
+OBSERVATION_KEYS = ("frame", "sensing_radius", "d_u", "max_step", "n_neighbors", "n_lidar_rays")
+"""Env parameters that change what a robot observes or what its action means."""
+
+
+def observation_mismatch(trained_env: Mapping[str, Any], params: FlockingParams) -> str:
+    """The observation parameters (``OBSERVATION_KEYS``) set in a model's training ``[env]``
+    table that differ from ``params``, as ``"frame='random' (here 'goal'), ..."``; "" if
+    none. Keys the table leaves out are the env defaults, compared as such."""
+    defaults = FlockingParams.from_kwargs(
+        **{k: v for k, v in trained_env.items() if k in OBSERVATION_KEYS}
+    )
+    parts = []
+    for key in OBSERVATION_KEYS:
+        trained, here = getattr(defaults, key), getattr(params, key)
+        same = (
+            math.isclose(trained, here, rel_tol=1e-9)
+            if isinstance(here, float)
+            else trained == here
+        )
+        if not same:
+            parts.append(f"{key}={trained!r} (here {here!r})")
+    return ", ".join(parts)
+
+
+def policy_from_spec(spec: str) -> PolicyFactory:
+    """The factory of a policy named on the command line: a built-in name, ``model:PATH``
+    or a path ending in ``.zip``. Unknown names raise ``ValueError``, missing model files
+    ``FileNotFoundError``."""
+    if spec in BUILTIN_POLICIES:
+        return builtin_policy(spec)
+    if spec.startswith(MODEL_PREFIX) or spec.endswith(".zip"):
+        return model_policy(spec)
+    raise ValueError(
+        f"unknown policy {spec!r}; use one of {sorted(BUILTIN_POLICIES)}, "
+        f"'{MODEL_PREFIX}PATH' or a path ending in .zip"
+    )
+
+
+class CheckedPolicy:
+    """Wraps a policy so that any API break is a ``PolicyError`` naming the policy.
+
+    Each action dict is validated with the env's own check (``actions_to_array``: one
+    finite (2,) action per agent) before ``env.step`` sees it, so the message names the
+    policy and still gives the env's reason. ``last_behavior`` is passed through, so
+    ``run_episode`` still records the rule controller's behaviours.
+    """
+
+    def __init__(self, name: str, policy: Policy, env: Any) -> None:
+        self.name = name
+        self.policy = policy
+        self.env = env
+
+    @property
+    def behaviors(self) -> tuple[str, ...]:
+        """The wrapped policy's ``behaviors`` (empty if it has none)."""
+        return tuple(getattr(self.policy, "behaviors", ()))
+
+    @property
+    def last_behavior(self) -> Any:
+        """The wrapped policy's ``last_behavior`` (None if it has none)."""
+        return getattr(self.policy, "last_behavior", None)
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, Any]:
+        """Call the policy and validate its actions; raise ``PolicyError`` on any fault."""
+        try:
+            actions = self.policy(observations)
+        except Exception as e:
+            raise PolicyError(f"policy {self.name!r} raised {type(e).__name__}: {e}") from e
+        try:
+            self.env.unwrapped.actions_to_array(actions)
+        except ValueError as e:
+            raise PolicyError(f"policy {self.name!r} returned invalid actions: {e}") from e
+        return actions
+
+
+def checked_factory(name: str, factory: PolicyFactory, seed: int) -> PolicyFactory:
+    """``factory`` for an episode seeded ``seed``: its policy seeded (if it has a callable
+    ``seed``) and wrapped in ``CheckedPolicy``; a failure to build it is a ``PolicyError``."""
+
+    def make(env: Any) -> Policy:
+        try:
+            policy = factory(env)
+        except PolicyError:
+            raise
+        except Exception as e:
+            raise PolicyError(f"policy {name!r} could not be built: {type(e).__name__}: {e}") from e
+        seeder = getattr(policy, "seed", None)
+        if callable(seeder):
+            seeder(seed)
+        return CheckedPolicy(name, policy, env)
+
+    return make
