@@ -8,10 +8,15 @@ from __future__ import annotations
 
 import json
 import statistics
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
 
 import pytest
 
-from training import bench
+from swarm_env import cli
+from training import bench, bench_report
 
 
 def ppo_row(kind: str, wall: float, rollout: float, timesteps: int = 20480) -> dict:
@@ -47,7 +52,7 @@ def test_ppo_repeats_are_pooled_in_the_order_run() -> None:
     # Each pair: the peer's wall time over ours, pair by pair (not sorted).
     assert ours["pair_ratios"] == [1.5, round(10 / 7, 3), 1.0]
 
-    lines = "\n".join(bench.ratio_lines(list(merged.values())))
+    lines = "\n".join(bench_report.ratio_lines(list(merged.values())))
     assert "**1.25×**" in lines  # ratio of the medians: (20480/8) / (20480/10)
     assert "1.50, 1.43, 1.00" in lines
 
@@ -57,7 +62,7 @@ def test_ppo_runs_with_other_hyper_parameters_are_not_compared() -> None:
     peer = {**ppo_row("peer_ppo", 12.0, 5.0), "n_steps": 2048, "batch_size": 64}
     merged = bench.merge_ppo_repeats([ours, peer])
     assert all("pair_ratios" not in r for r in merged)
-    assert any("not compared" in line for line in bench.ratio_lines(merged))
+    assert any("not compared" in line for line in bench_report.ratio_lines(merged))
 
 
 def test_ppo_runs_of_different_lengths_are_refused() -> None:
@@ -71,7 +76,7 @@ def test_failed_runs_are_kept_as_errors_not_pooled() -> None:
     merged = bench.merge_ppo_repeats(rows)
     assert [r.get("error") for r in merged] == ["boom", None]
     assert merged[1]["merged_from"] == 1
-    assert "not measured" in bench.markdown_report(
+    assert "not measured" in bench_report.markdown_report(
         merged,
         {"machine": "x", "cores": 2, "python": "3", "numpy": "2", "repeats": 1, "target_s": 1.0},
         "swarm-env bench",
@@ -102,7 +107,7 @@ def test_vecenv_ratio_pairs_the_two_routes_by_world_count() -> None:
             "robot_steps_per_s": 70_000.0,
         },
     ]
-    lines = bench.ratio_lines(rows)
+    lines = bench_report.ratio_lines(rows)
     assert any("4 × 20 robots" in line and "**2.00×**" in line for line in lines)
     assert not any("1 × 20" in line for line in lines)  # no SuperSuit row to pair with
 
@@ -178,3 +183,167 @@ def test_split_parts_and_the_rest_add_up_to_the_step() -> None:
     parts = ("sensing_ms", "dynamics_ms", "reward_ms", "adapter_ms")
     assert all(row[k] > 0 for k in (*parts, "metrics_ms", "step_ms"))
     assert row["other_ms"] == pytest.approx(row["step_ms"] - sum(row[k] for k in parts), abs=2e-4)
+
+
+# ---- bad inputs, failed configurations, output folders ---------------------------------------
+TINY = ["--only", "policy", "--n", "4", "--scenarios", "open", "--target-s", "0.01"]
+TINY += ["--repeats", "1"]
+
+
+def run_cli(argv: list[str]) -> int:
+    """``swarm-env bench ARGV`` as the console script runs it: its exit status."""
+    try:
+        return cli.main(["bench", *argv])
+    except SystemExit as e:  # argparse's errors
+        return int(e.code or 0)
+
+
+@pytest.fixture
+def no_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Fail the test if a configuration is measured: bad inputs must be found first."""
+
+    def in_subprocess(spec: dict[str, Any], python: str | None = None) -> dict[str, Any]:
+        raise AssertionError(f"{spec} ran before the bad input was found")
+
+    monkeypatch.setattr(bench, "in_subprocess", in_subprocess)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--n", "0"], "--n: '0' is not an int >= 1"),
+        (["--n", "10", "-5"], "--n: '-5' is not an int >= 1"),
+        (["--scenarios", "nowhere"], "unknown key 'nowhere'"),
+        (["--scenarios", "fig8"], "did you mean"),
+        (["--repeats", "0"], "--repeats: '0' is not an int >= 1"),
+        (["--target-s", "-1"], "--target-s: '-1' is not a finite number > 0"),
+        (["--target-s", "0"], "--target-s"),
+        (["--target-s", "inf"], "--target-s"),
+        (["--only", "vecenv", "--worlds", "0"], "--worlds"),
+        (["--only", "vecenv", "--worlds"], "nothing to measure"),
+        (["--only", "peers"], "nothing to measure"),
+        (["--only", "ppo", "--ppo-timesteps", "0"], "nothing to measure"),
+        (["--ppo-timesteps", "-1"], "--ppo-timesteps"),
+        (["--ppo-batch-size", "1"], "--ppo-batch-size: '1' is not an int >= 2"),
+        (["--peers", "--peers-python", "/nonexistent/python"], "no such executable"),
+        (["--policies", "greedy"], "--policies"),
+    ],
+)
+def test_bad_arguments_exit_2_before_any_measurement(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    no_runs: None,
+    extra: list[str],
+    message: str,
+) -> None:
+    out = tmp_path / "b"
+    assert run_cli([*TINY, "--out", str(out), *extra]) == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert len(err.strip().splitlines()) == 1, err  # one line, no traceback
+    assert not out.exists()  # nothing written
+
+
+def _fake_runs(monkeypatch: pytest.MonkeyPatch, fail: set[int]) -> list[dict[str, Any]]:
+    """Make the k-th configuration fail for k in ``fail``; the others measure instantly."""
+    seen: list[dict[str, Any]] = []
+
+    def in_subprocess(spec: dict[str, Any], python: str | None = None) -> dict[str, Any]:
+        seen.append(spec)
+        if len(seen) - 1 in fail:
+            return {"bench": spec["kind"], "error": "MemoryError", "spec": spec}
+        return {
+            "bench": "policy",
+            "scenario": spec["scenario"],
+            "n_robots": spec["n_robots"],
+            "ms_per_act": 0.5,
+            "repeat_s": [0.01],
+        }
+
+    monkeypatch.setattr(bench, "in_subprocess", in_subprocess)
+    return seen
+
+
+def test_a_run_where_every_configuration_failed_is_not_green(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    seen = _fake_runs(monkeypatch, fail={0, 1})
+    out = tmp_path / "b"
+    assert run_cli([*TINY, "--n", "4", "8", "--out", str(out)]) == 1
+    assert len(seen) == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]  # after the progress bar
+    assert last == (
+        f"swarm-env bench: 2 of 2 configurations were not measured (listed in {out / 'bench.md'})"
+    )
+    report = (out / "bench.md").read_text()
+    assert "**Incomplete: 2 of 2 configurations not measured**" in report
+    assert report.count("- not measured:") == 2 and "MemoryError" in report
+    assert "### The rule policy's own cost" not in report  # no table of nothing
+
+
+def test_a_run_with_some_failed_configurations_writes_a_marked_report_and_exits_1(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    _fake_runs(monkeypatch, fail={1})
+    out = tmp_path / "b"
+    assert run_cli([*TINY, "--n", "4", "8", "--out", str(out)]) == 1
+    assert "1 of 2 configurations were not measured" in capsys.readouterr().err
+    report = (out / "bench.md").read_text()
+    assert "**Incomplete: 1 of 2 configurations not measured**" in report
+    assert "| open | 4 | 0.500 |" in report  # the measured row is still reported
+    rows = [json.loads(line) for line in (out / "bench.jsonl").read_text().splitlines()]
+    assert [("error" in r) for r in rows[1:]] == [False, True]
+
+
+def test_a_complete_run_is_green_and_unmarked(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    _fake_runs(monkeypatch, fail=set())
+    out = tmp_path / "b"
+    assert run_cli([*TINY, "--out", str(out)]) == 0
+    assert "Incomplete" not in (out / "bench.md").read_text()
+
+
+def test_skipped_peers_count_as_not_measured() -> None:
+    rows = [{"bench": "peer", "peer": "vmas_flocking", "n_robots": 10, "skipped": "no vmas"}]
+    meta = {"machine": "x", "cores": 2, "python": "3", "numpy": "2", "repeats": 1, "target_s": 1}
+    report = bench_report.markdown_report(rows, meta, "swarm-env bench --peers")
+    assert "**Incomplete: 1 of 1 configurations not measured**" in report
+    assert "no vmas" in report
+
+
+def test_output_folder_is_never_overwritten_silently(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    _fake_runs(monkeypatch, fail=set())
+    out = tmp_path / "b"
+    out.mkdir()
+    (out / "bench.md").write_text("an earlier run")
+    assert run_cli([*TINY, "--out", str(out)]) == 0
+    assert (out / "bench.md").read_text() == "an earlier run"
+    assert (tmp_path / "b_2" / "bench.md").is_file()
+    assert f"wrote {tmp_path / 'b_2'}/" in capsys.readouterr().out
+    assert run_cli([*TINY, "--out", str(out), "--overwrite"]) == 0
+    assert (out / "bench.md").read_text() != "an earlier run"
+
+
+def test_out_that_is_a_file_exits_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], no_runs: None
+) -> None:
+    a_file = tmp_path / "taken"
+    a_file.write_text("keep")
+    assert run_cli([*TINY, "--out", str(a_file)]) == 2
+    assert capsys.readouterr().err.startswith(f"swarm-env bench: --out {a_file}")
+    assert a_file.read_text() == "keep"
+
+
+def test_peers_run_in_an_interpreter_without_this_project(tmp_path: Path) -> None:
+    # A bare venv: no numpy, no swarm_env, no install of this project. The peer timer must
+    # still import (it finds training through PYTHONPATH) and report the peer as missing.
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+    python = str(venv / "bin" / "python")
+    spec = {"kind": "peer", "peer": "mpe2_simple_spread", "n": 2, "repeats": 1, "target_s": 0.01}
+    row = bench.in_subprocess(spec, python)
+    assert "error" not in row, row.get("error")
+    assert row["skipped"] == "No module named 'mpe2'"

@@ -1,10 +1,13 @@
 """Timing of the peer simulators, VMAS flocking and MPE2 simple_spread, for ``bench --peers``.
 
-Run as ``python -m training.peers --n 100`` with an interpreter that has ``vmas`` (and
-torch) and ``mpe2`` installed; it prints one JSON line per measurement. The method is the
-one of the project's peer scripts (shared/peers/): a warm-up, then repeats of about
-``--target-s`` seconds each, the median; random joint actions sampled before timing into a
-bank of 16, so the timed loop holds only ``step()``. VMAS runs one env on the CPU with its
+Run as ``python -m training.peers --peer vmas_flocking --n 100`` with an interpreter that
+has ``vmas`` (and torch) and ``mpe2`` installed; it prints one JSON line per measurement.
+``swarm-env bench --peers`` runs it with ``PYTHONPATH`` set to the folder holding
+``training``, so the peers' interpreter needs no install of this project; that is why this
+module imports only ``training.timing`` (standard library) and the peers themselves, not
+``swarm_env``. The method is bench's own: a warm-up, then repeats of about ``--target-s``
+seconds each, the median; random joint actions sampled before timing into a bank of 16, so
+the timed loop holds only ``step()``. VMAS runs one env on the CPU with its
 default flocking scenario (5 obstacles, 12 lidar rays); MPE2 runs continuous actions with
 ``max_cycles`` large enough that no episode ends while timing.
 """
@@ -18,7 +21,7 @@ from collections.abc import Callable, Sequence
 from importlib.metadata import version
 from typing import Any
 
-from training.bench import cycling, rates, time_ppo_learn, timed
+from training.timing import cycling, rates, time_ppo_learn, timed
 
 
 def bench_vmas_flocking(n: int, target_s: float, repeats: int, seed: int = 0) -> dict[str, Any]:
@@ -72,8 +75,8 @@ def bench_sb3_supersuit_mpe2(
 ) -> dict[str, Any]:
     """PPO ``learn()`` through SuperSuit on MPE2 simple_spread (the PettingZoo tutorial
     route), SB3 defaults, one torch thread, as ``bench --ppo`` times ours. SuperSuit's
-    ``ConcatVecEnv`` has no ``seed``, so PPO(seed=...) fails; like the project's peer script
-    we patch the wrapper's ``seed`` to reset with the seed."""
+    ``ConcatVecEnv`` has no ``seed``, so PPO(seed=...) fails; the wrapper's ``seed`` is
+    patched to reset with the seed (``training.supersuit_route`` explains the fault)."""
 
     import supersuit as ss
     import torch
@@ -110,15 +113,33 @@ PEERS: dict[str, Callable[..., dict[str, Any]]] = {
 }
 
 
+def _positive(kind: type[int] | type[float]) -> Callable[[str], Any]:
+    """argparse type: a finite ``kind`` > 0 (``swarm_env.clitools`` is not imported here, see
+    the module docstring)."""
+
+    def parse(text: str) -> Any:
+        try:
+            value = kind(text)
+        except ValueError:
+            value = None
+        if value is None or not (0 < value < float("inf")):
+            what = "an int" if kind is int else "a finite number"
+            raise argparse.ArgumentTypeError(f"{text!r} is not {what} > 0")
+        return value
+
+    return parse
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Time one peer; print its JSON row (with ``"skipped"`` if the peer is not installed)."""
     p = argparse.ArgumentParser(prog="python -m training.peers", description=__doc__)
     p.add_argument("--peer", choices=sorted(PEERS), required=True)
-    p.add_argument("--n", type=int, required=True)
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--target-s", type=float, default=1.5)
-    p.add_argument("--timesteps", type=int, default=20000, help="PPO peer only")
-    p.add_argument("--n-steps", type=int, default=2048, help="PPO peer only")
-    p.add_argument("--batch-size", type=int, default=64, help="PPO peer only")
+    p.add_argument("--n", type=_positive(int), required=True)
+    p.add_argument("--repeats", type=_positive(int), default=3)
+    p.add_argument("--target-s", type=_positive(float), default=1.5)
+    p.add_argument("--timesteps", type=_positive(int), default=20000, help="PPO peer only")
+    p.add_argument("--n-steps", type=_positive(int), default=2048, help="PPO peer only")
+    p.add_argument("--batch-size", type=_positive(int), default=64, help="PPO peer only")
     args = p.parse_args(argv)
     try:
         if args.peer == "sb3_supersuit_mpe2":
