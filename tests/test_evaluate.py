@@ -18,7 +18,7 @@ from swarm_env import cli
 from swarm_env.episode import EpisodeRecord
 from training import evaluate as ev
 
-# Small and short: every episode here takes a few hundredths of a second.
+# Small and short, so that the many episodes of these tests stay quick.
 SMALL = {"n_robots": 8, "max_cycles": 20}
 FAST_CI = 2000  # fewer resamples where the exact interval does not matter
 

@@ -16,8 +16,8 @@ SB3 2.9.2 (``tests/test_training.py`` keeps checking both):
 2. Time limits reach SB3 as terminal states: ``SB3VecEnvWrapper.step_wait`` returns
    ``dones = terminations | truncations`` and drops the truncation flag, so no info ever
    has ``"TimeLimit.truncated"``. PPO then does not bootstrap ``V(terminal_observation)``
-   at a timeout (SB3 issue #633), and its value targets treat the last steps of every
-   episode as if the world ended there.
+   at a timeout (stable-baselines3 GitHub issue #633), and its value targets treat the
+   last steps of every episode as if the world ended there.
 
 ``FixedSB3VecEnvWrapper`` fixes both without patching SuperSuit globally: ``seed(s)``
 stores the seed and the next ``reset()`` calls ``ConcatVecEnv.reset(seed=s)`` (copy ``i``
