@@ -213,8 +213,8 @@ def no_runs(monkeypatch: pytest.MonkeyPatch) -> None:
     [
         (["--n", "0"], "--n: '0' is not an int >= 1"),
         (["--n", "10", "-5"], "--n: '-5' is not an int >= 1"),
-        (["--scenarios", "nowhere"], "unknown key 'nowhere'"),
-        (["--scenarios", "fig8"], "did you mean"),
+        (["--scenarios", "nowhere"], "--scenarios: unknown scenario 'nowhere'"),
+        (["--scenarios", "fig8"], "(did you mean 'fig9'?)"),
         (["--repeats", "0"], "--repeats: '0' is not an int >= 1"),
         (["--target-s", "-1"], "--target-s: '-1' is not a finite number > 0"),
         (["--target-s", "0"], "--target-s"),

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.checks import check_known
+from swarm_env.checks import did_you_mean
 from swarm_env.clitools import (
     CommandError,
     Parser,
@@ -416,7 +416,12 @@ def check_args(args: argparse.Namespace) -> None:
     from swarm_env.params import FlockingParams
     from swarm_env.scenarios import SCENARIOS
 
-    check_known("--scenarios", args.scenarios, SCENARIOS, error=CommandError)
+    for scenario in args.scenarios:
+        if scenario not in SCENARIOS:
+            raise CommandError(
+                f"--scenarios: unknown scenario {scenario!r}{did_you_mean(scenario, SCENARIOS)}; "
+                f"known: {sorted(SCENARIOS)}"
+            )
     wants_env = {"step", "split", "policy"} & set(args.only)
     for n in args.n if wants_env else ():
         for scenario in args.scenarios:

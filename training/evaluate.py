@@ -39,6 +39,7 @@ from typing import Any, NamedTuple
 
 from baselines.simple import RandomPolicy, ZeroPolicy
 from swarm_env import flocking_v0
+from swarm_env.checks import did_you_mean
 from swarm_env.clitools import (
     CommandError,
     Parser,
@@ -222,11 +223,12 @@ def check_inputs(args: argparse.Namespace) -> Inputs:
     a model that does not fit the env (e.g. another observation size) is a bad input too."""
     if len(set(args.policies)) != len(args.policies):
         raise CommandError(f"--policies: a policy is named twice: {args.policies}")
-    unknown = [s for s in args.scenarios if s not in SCENARIOS]
-    if unknown:
-        raise CommandError(
-            f"--scenarios: unknown scenario(s) {unknown}; known: {sorted(SCENARIOS)}"
-        )
+    for scenario in args.scenarios:
+        if scenario not in SCENARIOS:
+            raise CommandError(
+                f"--scenarios: unknown scenario {scenario!r}{did_you_mean(scenario, SCENARIOS)}; "
+                f"known: {sorted(SCENARIOS)}"
+            )
     seeds = (
         list(range(args.n_seeds))
         if args.n_seeds is not None
