@@ -208,7 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 class Inputs(NamedTuple):
-    """The command's inputs, every one checked: what ``run`` needs and nothing else."""
+    """The command's inputs, every one checked: what ``main`` runs the evaluation on."""
 
     factories: dict[str, PolicyFactory]
     scenarios: list[str]
@@ -247,9 +247,11 @@ def check_inputs(args: argparse.Namespace) -> Inputs:
     try:
         factories = {spec: policy_from_spec(spec) for spec in args.policies}
         probe = flocking_v0.parallel_env(**env_kwargs, scenario=args.scenarios[0])
-        for spec, factory in factories.items():
-            checked_factory(spec, factory, seeds[0])(probe)
-        probe.close()
+        try:
+            for spec, factory in factories.items():
+                checked_factory(spec, factory, seeds[0])(probe)
+        finally:
+            probe.close()
     except (FileNotFoundError, ValueError) as e:  # PolicyError is a ValueError
         raise CommandError(str(e)) from None
     return Inputs(factories, list(args.scenarios), seeds, env_kwargs, out)

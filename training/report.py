@@ -1,7 +1,7 @@
 """What ``swarm-env evaluate`` writes: tables (terminal, markdown, CSV, JSON) and plots.
 
-Every output is made from an ``EvaluationResults`` alone, so the files can be rewritten
-from a loaded result without running an episode. ``write_outputs`` writes them all.
+Every output is made from an ``EvaluationResults`` alone; nothing here runs an episode.
+``write_outputs`` writes them all into one folder.
 """
 
 from __future__ import annotations
