@@ -10,6 +10,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from swarm_env import metrics as metrics_lib
+from swarm_env.inputs import as_actions
 from swarm_env.params import FlockingParams
 from swarm_env.rewards import TERMS
 from swarm_env.world import FlockingWorld, StepResult
@@ -127,9 +128,7 @@ class FlockingEnv(ParallelEnv):
         self.action_spaces = dict.fromkeys(self.possible_agents, self._action_space)
         self.state_space = spaces.Box(-np.inf, np.inf, (self.world.state_size,), np.float32)
 
-        self._np_random: np.random.Generator | None = None
         self._viewer: Any = None
-        self._needs_reset = True
 
     # ---- PettingZoo API -------------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Box:
@@ -140,18 +139,15 @@ class FlockingEnv(ParallelEnv):
 
     @property
     def np_random(self) -> np.random.Generator:
-        """The env's only random generator, made in ``reset(seed)``."""
-        if self._np_random is None:
-            self._np_random = np.random.default_rng()
-        return self._np_random
+        """The episode's random generator (the world's), made in ``reset(seed)``."""
+        return self.world.np_random
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
-        if seed is not None or self._np_random is None:
-            self._np_random = np.random.default_rng(seed)
         options = dict(options or {})
         positions = options.pop("positions", None)
+        obs = self.world.reset(seed, positions)  # validates first: a refusal changes nothing
         if options:
             # Not an error: generic tools (PettingZoo's own API test among them) pass options
             # an env may not know. But never silently: say what was ignored.
@@ -159,22 +155,17 @@ class FlockingEnv(ParallelEnv):
                 f"reset: ignoring unknown option(s) {sorted(options)}; known: ['positions']",
                 stacklevel=2,
             )
-        obs = self.world.reset(self._np_random, positions)
         self.agents = list(self.possible_agents)
-        self._needs_reset = False
         if self.render_mode == "human":
             self.render()
         return dict(zip(self.agents, obs)), {a: {} for a in self.agents}
 
     def step(self, actions: dict[str, Any]) -> StepDicts:
-        if self._needs_reset:
-            raise RuntimeError("step() called before reset() or after the episode ended")
+        self.world.require_running()  # before the actions: after truncation agents is empty
         result = self.world.step(self.actions_to_array(actions))
-        truncated = self.world.t >= self.params.max_cycles
-        obs, rewards, terminations, truncations, infos = self._outputs(result, truncated)
-        if truncated:
+        obs, rewards, terminations, truncations, infos = self._outputs(result, result.truncated)
+        if result.truncated:
             self.agents = []
-            self._needs_reset = True
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terminations, truncations, infos
@@ -213,7 +204,8 @@ class FlockingEnv(ParallelEnv):
         }
 
     def actions_to_array(self, actions: dict[str, Any]) -> np.ndarray:
-        """The action dict as an (N, 2) float64 array in agent order, or a ValueError."""
+        """The action dict as an (N, 2) float64 array in agent order, or a ValueError naming
+        the agent (the world's rule, ``swarm_env.inputs.as_actions``). Changes nothing."""
         if not isinstance(actions, dict):
             raise ValueError(
                 f"actions must be a dict agent -> action, got {type(actions).__name__}"
@@ -226,34 +218,17 @@ class FlockingEnv(ParallelEnv):
                 f"{'...' if len(missing) > 5 else ''}, unknown: {unknown[:5]}"
             )
         values = list(map(actions.__getitem__, self.agents))
-        try:
-            batch = np.asarray(values)
-        except ValueError:
-            batch = np.empty(0)  # ragged: found below
-        if batch.shape != (len(self.agents), 2) or batch.dtype.kind not in "fiu":
-            for agent, value in zip(self.agents, values):
-                a = np.asarray(value)
-                if a.shape != (2,):
-                    raise ValueError(f"action of {agent} must have shape (2,), got {a.shape}")
-                if a.dtype.kind not in "fiu":
-                    raise ValueError(
-                        f"action of {agent} must be a real number array, got dtype {a.dtype}"
-                    )
-            raise ValueError("actions could not be stacked into an (N, 2) array")
-        batch = batch.astype(np.float64, copy=False)
-        finite = np.isfinite(batch).all(axis=1)
-        if not finite.all():
-            bad = self.agents[int(np.flatnonzero(~finite)[0])]
-            raise ValueError(f"action of {bad} is not finite: {actions[bad]!r}")
-        return batch
+        return as_actions(values, len(values), self.agents.__getitem__, f"({len(values)}, 2)")
 
     def state(self) -> np.ndarray:
+        """The global state (see the class docstring); RuntimeError before ``reset()``."""
         return self.world.state()
 
     # ---- analysis -------------------------------------------------------------------------
     @property
     def positions(self) -> np.ndarray:
-        """True robot positions (N, 2), world frame; a copy."""
+        """True robot positions (N, 2), world frame; a copy. RuntimeError before ``reset()``."""
+        self.world.require_reset("positions")
         return self.world.positions.copy()
 
     @property
@@ -272,7 +247,8 @@ class FlockingEnv(ParallelEnv):
 
     def metrics(self) -> dict[str, Any]:
         """The metrics of the current state (definitions in swarm_env.metrics and the Metrics
-        section of docs/environment.md)."""
+        section of docs/environment.md). RuntimeError before ``reset()``."""
+        self.world.require_reset("metrics()")
         p = self.params
         w = self.world
         out = metrics_lib.summary(
@@ -296,6 +272,7 @@ class FlockingEnv(ParallelEnv):
         """What a frame of the current state shows (a ``swarm_env.render.RenderSpec``)."""
         from swarm_env.render import RenderSpec, world_bounds
 
+        self.world.require_reset("render()")
         w = self.world
         bounds = w.scenario.bounds
         if bounds is None or not self._inside(w.positions, bounds):

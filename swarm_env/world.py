@@ -14,15 +14,25 @@ One step, in order:
 4. Each robot moves along its displacement; a move that would cross an obstacle boundary is
    cut ``margin`` before it (a contact). So no robot ever ends a step inside an obstacle.
 5. Observations and reward terms are computed for the new state.
+6. The episode is truncated after ``max_cycles`` steps; the world then refuses to step until
+   it is reset.
+
+The world owns every episode rule, so the adapters (``FlockingEnv``, ``FlockingVecEnv``)
+only reshape: the seed rule, start positions and their validation (``reset``), action
+validation (``swarm_env.inputs.as_actions``, which both adapters call), truncation
+(``StepResult.truncated``) and "reset first" (``RuntimeError``). A refused ``reset`` or
+``step`` changes nothing: everything is validated and drawn before any state is written.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from swarm_env import rewards
+from swarm_env import inputs, rewards
 from swarm_env.obstacles import ObstacleField
 from swarm_env.params import FlockingParams
 from swarm_env.scenarios import sample_start_positions
@@ -37,7 +47,24 @@ class StepResult:
     rewards: np.ndarray  # (N,) float64
     terms: dict[str, np.ndarray]  # each (N,) float64, see swarm_env.rewards
     contacts: np.ndarray  # (N,) bool: touched an obstacle this step
-    active: np.ndarray  # (N,) bool: moved this step (asynchronous activation)
+    truncated: bool  # the episode reached max_cycles with this step
+
+
+@dataclass(frozen=True)
+class ResetPlan:
+    """A validated episode start, drawn but not yet applied (``FlockingWorld.plan_reset``)."""
+
+    rng: np.random.Generator  # the episode's generator, after the start's draws
+    positions: np.ndarray  # (N, 2) start positions
+    frame_angles: np.ndarray  # (N,) each robot's frame angle
+    # The world's own generator's state before the draws (None for a new generator), so that
+    # a plan that is not applied can give the draws back.
+    rng_state: Mapping[str, Any] | None
+
+    def cancel(self) -> None:
+        """Undo the plan's draws on the world's generator (a plan never applied)."""
+        if self.rng_state is not None:
+            self.rng.bit_generator.state = self.rng_state
 
 
 class FlockingWorld:
@@ -51,8 +78,12 @@ class FlockingWorld:
         self.n_robots = params.n_robots
         # Robots stop this far short of an obstacle boundary, so they stay strictly outside.
         self.margin = 1e-3 * params.d_u
-        self.rng = np.random.default_rng(0)
+        # The episode's generator: made by the first reset (or a reset with a seed), then
+        # continued by every reset without one.
+        self.rng: np.random.Generator | None = None
         self.t = 0
+        self.started = False  # reset() has been called
+        self.running = False  # an episode is under way: started and not truncated
         self.positions = np.zeros((self.n_robots, 2))
         self.start_positions = self.positions.copy()
         self.frame_angles = np.zeros(self.n_robots)
@@ -63,23 +94,16 @@ class FlockingWorld:
         self.neighbors: Neighbors | None = None
 
     # ---- state ----------------------------------------------------------------------------
-    def validate_positions(self, positions: object) -> np.ndarray:
-        """Explicit start positions as an (N, 2) float64 array, or a ValueError saying why."""
-        try:
-            p = np.array(positions, dtype=np.float64)
-        except (TypeError, ValueError) as e:
-            raise ValueError(f"positions must be a numeric (N, 2) array: {e}") from None
-        if p.shape != (self.n_robots, 2):
-            raise ValueError(
-                f"positions must have shape ({self.n_robots}, 2) for n_robots={self.n_robots}, "
-                f"got {p.shape}"
-            )
-        if not np.all(np.isfinite(p)):
-            raise ValueError("positions must be finite (found NaN or inf)")
-        if len(np.unique(p, axis=0)) != len(p):
-            raise ValueError("positions must be distinct (two robots share a position)")
+    def check_positions(self, positions: object) -> np.ndarray:
+        """Explicit start positions as an (N, 2) float64 array, or a ValueError saying why
+        (rules in ``swarm_env.inputs``; also outside every obstacle at step 0). Changes
+        nothing."""
+        p = inputs.as_positions(positions, self.n_robots, self.params.d_u)
         self.field.update(0)
-        inside = self.field.contains(p)
+        try:
+            inside = self.field.contains(p)
+        finally:
+            self.field.update(self.t)
         if inside.any():
             raise ValueError(
                 f"positions must lie outside obstacles; robot(s) {np.flatnonzero(inside)[:10]} "
@@ -87,29 +111,82 @@ class FlockingWorld:
             )
         return p
 
-    def reset(self, rng: np.random.Generator, positions: np.ndarray | None = None) -> np.ndarray:
-        """Start an episode; returns the first observations (N, obs_dim)."""
-        self.rng = rng
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The episode's generator; made unseeded if no reset has made one yet."""
+        if self.rng is None:
+            self.rng = np.random.default_rng()
+        return self.rng
+
+    def plan_reset(self, seed: object = None, positions: object = None) -> ResetPlan:
+        """Validate a reset and draw its start, changing nothing (see ``reset``)."""
+        seed = inputs.as_seed(seed)
+        start = None if positions is None else self.check_positions(positions)
+        own = seed is None and self.rng is not None
+        rng = self.rng if own else np.random.default_rng(seed)
+        assert rng is not None
+        state = rng.bit_generator.state if own else None
+        try:
+            if start is None:
+                self.field.update(0)
+                try:
+                    start = sample_start_positions(
+                        self.scenario, self.n_robots, rng, obstacle_field=self.field
+                    )
+                finally:
+                    self.field.update(self.t)
+            if self.params.frame == "goal":
+                angle = np.arctan2(self.goal_dir[1], self.goal_dir[0])
+                angles = np.full(self.n_robots, angle)
+            else:
+                angles = rng.uniform(0.0, 2 * np.pi, self.n_robots)
+        except BaseException:
+            if state is not None:
+                rng.bit_generator.state = state
+            raise
+        return ResetPlan(rng, start, angles, state)
+
+    def apply_reset(self, plan: ResetPlan) -> np.ndarray:
+        """Start the episode of ``plan``; returns the first observations (N, obs_dim)."""
+        self.rng = plan.rng
         self.t = 0
         self.field.update(0)
-        if positions is None:
-            self.positions = sample_start_positions(
-                self.scenario, self.n_robots, rng, obstacle_field=self.field
-            )
-        else:
-            self.positions = self.validate_positions(positions)
-        if self.params.frame == "goal":
-            angle = np.arctan2(self.goal_dir[1], self.goal_dir[0])
-            self.frame_angles = np.full(self.n_robots, angle)
-        else:
-            self.frame_angles = rng.uniform(0.0, 2 * np.pi, self.n_robots)
+        self.positions = plan.positions
+        self.frame_angles = plan.frame_angles
         self._cos, self._sin = np.cos(self.frame_angles), np.sin(self.frame_angles)
         # Frames are fixed for the episode, so the lidar's ray directions are too.
         self._rays = lidar_directions(self.frame_angles, self.params.n_lidar_rays)
         self.start_positions = self.positions.copy()
         self.contact_count = 0
         self.last_displacement = np.zeros((self.n_robots, 2))
+        self.started = self.running = True
         return self.observe()
+
+    def reset(self, seed: object = None, positions: object = None) -> np.ndarray:
+        """Start an episode; returns the first observations (N, obs_dim).
+
+        The seed rule: a ``seed`` (an int >= 0), or no generator yet, makes a new generator
+        ``numpy.random.default_rng(seed)``; otherwise the episode continues the world's
+        generator. ``positions`` are explicit start positions (``check_positions``); else
+        they are drawn from the scenario's start square. A refused reset (bad seed or
+        positions, or no room to place the robots) raises ``ValueError`` and changes
+        nothing: not the step count, the obstacles, the generator or the robots.
+        """
+        return self.apply_reset(self.plan_reset(seed, positions))
+
+    def require_running(self) -> None:
+        """Raise RuntimeError unless an episode is under way (reset, not yet truncated)."""
+        if not self.running:
+            raise RuntimeError(
+                "step() called before reset() or after the episode ended (truncated at "
+                "max_cycles); call reset()"
+            )
+
+    def require_reset(self, what: str) -> None:
+        """Raise RuntimeError if no episode was ever started: ``what`` would read a world
+        that does not exist yet."""
+        if not self.started:
+            raise RuntimeError(f"{what} called before reset()")
 
     def observe(self) -> np.ndarray:
         """The current observations (N, obs_dim) float32."""
@@ -125,6 +202,7 @@ class FlockingWorld:
 
     def state(self) -> np.ndarray:
         """The global state: positions (2N), G (2), current obstacle vertices, float32."""
+        self.require_reset("state()")
         parts = [self.positions.ravel(), self.goal_dir]
         parts += [poly.ravel() for poly in self.field.polygons]
         return np.concatenate(parts).astype(np.float32)
@@ -157,13 +235,15 @@ class FlockingWorld:
         return start, end, pushed | cut
 
     def step(self, actions: np.ndarray) -> StepResult:
-        """Advance one cycle with validated (N, 2) finite actions."""
+        """Advance one cycle with (N, 2) float64 actions checked by ``inputs.as_actions``.
+
+        Raises RuntimeError before the first ``reset`` and after truncation."""
+        self.require_running()
         displacement = self.to_world(actions)
         if self.params.activation == "asynchronous":
+            assert self.rng is not None  # running implies reset made it
             active = self.rng.random(self.n_robots) < self.params.activation_prob
             displacement[~active] = 0.0
-        else:
-            active = np.ones(self.n_robots, dtype=bool)
 
         self.t += 1
         self.field.update(self.t)
@@ -182,4 +262,6 @@ class FlockingWorld:
             self.goal_dir,
             self.params,
         )
-        return StepResult(obs, rewards.total_reward(terms), terms, contacts, active)
+        truncated = self.t >= self.params.max_cycles
+        self.running = not truncated
+        return StepResult(obs, rewards.total_reward(terms), terms, contacts, truncated)

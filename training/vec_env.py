@@ -51,10 +51,12 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     tile_images,
 )
 
+from swarm_env.checks import as_int, check_known
 from swarm_env.env import FlockingEnv
+from swarm_env.inputs import as_actions
 from swarm_env.params import FlockingParams
 from swarm_env.rewards import TERMS
-from swarm_env.world import FlockingWorld
+from swarm_env.world import FlockingWorld, ResetPlan
 
 RESET_OPTIONS = ("positions",)
 # What step() returns: observations, rewards, dones, infos (a narrower VecEnvStepReturn).
@@ -77,8 +79,7 @@ class FlockingVecEnv(VecEnv):
     """
 
     def __init__(self, n_worlds: int = 4, seed: int | None = None, **env_kwargs: Any) -> None:
-        if isinstance(n_worlds, bool) or not isinstance(n_worlds, int) or n_worlds < 1:
-            raise ValueError(f"n_worlds must be an int >= 1, got {n_worlds!r}")
+        n_worlds = as_int("n_worlds", n_worlds, ge=1)
         # One FlockingEnv per world: its spaces are the single definition of the spaces,
         # and its analysis methods (metrics, render, positions) read the world we step.
         self.envs = [FlockingEnv(**env_kwargs) for _ in range(n_worlds)]
@@ -94,30 +95,25 @@ class FlockingVecEnv(VecEnv):
             self.envs[0].action_space(first),
         )
         self.obs_dim = self.params.obs_dim
-        self._rngs: list[np.random.Generator | None] = [None] * n_worlds
-        self._world_seeds: list[int | None] = [None] * n_worlds
-        self._world_options: list[dict[str, Any]] = [{} for _ in range(n_worlds)]
         self._actions: np.ndarray | None = None
-        self._needs_reset = True
         self.reward_terms: dict[str, np.ndarray] = {}
         if seed is not None:
             self.seed(seed)
 
     # ---- seeding and options ----------------------------------------------------------
-    def seed(self, seed: int | None = None) -> list[int]:
+    def seed(self, seed: int | None = None) -> list[int | None]:
         """World ``w`` uses ``default_rng(seed + w)`` at the next ``reset()``.
 
         ``None`` draws one fresh seed from the OS (not from numpy's global state), so the
         worlds still differ from one another. Returns each sub-env's seed (robots of one
-        world share it), as SB3's ``VecEnv.seed`` returns one per sub-env.
+        world share it), as SB3's ``VecEnv.seed`` returns one per sub-env; they are kept in
+        SB3's ``_seeds`` until that reset uses them.
         """
         if seed is None:
             seed = secrets.randbits(32)
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ValueError(f"seed must be an int >= 0 or None, got {seed!r}")
-        seeds = [seed + w for w in range(self.n_worlds)]
-        self._world_seeds = list(seeds)
-        return [s for s in seeds for _ in range(self.n_robots)]
+        seed = as_int("seed", seed, ge=0)
+        self._seeds = [seed + w for w in range(self.n_worlds) for _ in range(self.n_robots)]
+        return list(self._seeds)
 
     def set_options(self, options: list[dict] | dict | None = None) -> None:
         """Options for the next ``reset()`` only (as in SB3); automatic resets use none.
@@ -125,7 +121,9 @@ class FlockingVecEnv(VecEnv):
         ``options`` is one dict for every world, or a list with one dict per world
         (``n_worlds`` long) or per sub-env (``num_envs`` long: world ``w`` takes entry
         ``w * n_robots``). Known keys: ``"positions"``, an ``(n_robots, 2)`` array of start
-        positions (world frame). Unknown keys raise ``ValueError``.
+        positions (world frame, checked at once by the world's rule). Unknown keys and bad
+        positions raise ``ValueError`` and leave the pending options as they were. They
+        are kept in SB3's ``_options`` (the robots of a world share their world's dict).
         """
         if options is None:
             per_world: list[dict[str, Any]] = [{} for _ in range(self.n_worlds)]
@@ -143,35 +141,56 @@ class FlockingVecEnv(VecEnv):
                     f"num_envs={self.num_envs} dicts, got a list of {len(opts)}"
                 )
         for w, o in enumerate(per_world):
-            unknown = sorted(set(o) - set(RESET_OPTIONS))
-            if unknown:
-                raise ValueError(
-                    f"options of world {w}: unknown key(s) {unknown}; known: {list(RESET_OPTIONS)}"
-                )
-        self._world_options = per_world
+            check_known(f"options of world {w}", o, RESET_OPTIONS)
+            if "positions" in o:
+                try:
+                    o["positions"] = self.worlds[w].check_positions(o["positions"])
+                except ValueError as e:
+                    raise ValueError(f"options of world {w}: {e}") from None
+        self._options = [o for o in per_world for _ in range(self.n_robots)]
 
     # ---- the VecEnv API ---------------------------------------------------------------
     def reset(self) -> np.ndarray:
-        """Reset every world (with pending seeds and options, used once); (num_envs, obs_dim)."""
-        obs = np.empty((self.num_envs, self.obs_dim), dtype=np.float32)
+        """Reset every world (with pending seeds and options, used once); (num_envs, obs_dim).
+
+        Every world's start is validated and drawn before any world is reset, so a refused
+        reset (``ValueError``) leaves every world, and the pending seeds and options, as
+        they were."""
         n = self.n_robots
-        for w, world in enumerate(self.worlds):
-            seed = self._world_seeds[w]
-            rng = self._rngs[w]
-            if seed is not None or rng is None:
-                rng = np.random.default_rng(seed)
-                self._rngs[w] = rng
-            obs[w * n : (w + 1) * n] = world.reset(rng, self._world_options[w].get("positions"))
-        self._world_seeds = [None] * self.n_worlds
-        self._world_options = [{} for _ in range(self.n_worlds)]
+        plans: list[ResetPlan] = []
+        try:
+            for w, world in enumerate(self.worlds):
+                try:
+                    seed, options = self._seeds[w * n], self._options[w * n]
+                    plan = world.plan_reset(seed, options.get("positions"))
+                except ValueError as e:
+                    raise ValueError(f"reset of world {w}: {e}") from None
+                plans.append(plan)
+        except BaseException:
+            for plan in plans:
+                plan.cancel()
+            raise
+        obs = np.empty((self.num_envs, self.obs_dim), dtype=np.float32)
+        for w, (world, plan) in enumerate(zip(self.worlds, plans, strict=True)):
+            obs[w * n : (w + 1) * n] = world.apply_reset(plan)
+        self._reset_seeds()
+        self._reset_options()
         self.reset_infos = [{} for _ in range(self.num_envs)]
         self.reward_terms = {}
-        self._needs_reset = False
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
-        """Store the actions, (num_envs, 2) in each robot's own frame, for ``step_wait``."""
-        self._actions = actions
+        """Check and store the actions, (num_envs, 2) in each robot's own frame, for
+        ``step_wait``. Bad actions raise ``ValueError`` naming the sub-env (the world's
+        rule, ``swarm_env.inputs.as_actions``, as ``FlockingEnv`` uses) and change nothing."""
+        self.worlds[0].require_running()  # every world is reset together
+        self._actions = as_actions(
+            actions, self.num_envs, self._sub_env, f"(num_envs, 2) = ({self.num_envs}, 2)"
+        )
+
+    def _sub_env(self, i: int) -> str:
+        """Sub-env ``i`` as an error message names it."""
+        return f"sub-env {i} (world {i // self.n_robots}, robot {i % self.n_robots})"
 
     def step(self, actions: np.ndarray) -> StepBatch:
         """``step_async`` then ``step_wait``: one step of every world."""
@@ -180,24 +199,9 @@ class FlockingVecEnv(VecEnv):
 
     def step_wait(self) -> StepBatch:
         """Step every world once; truncated worlds are reset at once (see the module doc)."""
-        if self._needs_reset:
-            raise RuntimeError("step() called before reset()")
         if self._actions is None:
             raise RuntimeError("step_wait() called without step_async()")
-        # float64 as FlockingEnv.actions_to_array makes it, so both APIs move robots alike.
-        actions = np.asarray(self._actions, dtype=np.float64)
-        self._actions = None
-        if actions.shape != (self.num_envs, 2):
-            raise ValueError(
-                f"actions must have shape (num_envs, 2) = ({self.num_envs}, 2), got {actions.shape}"
-            )
-        finite = np.isfinite(actions).all(axis=1)
-        if not finite.all():
-            i = int(np.flatnonzero(~finite)[0])
-            raise ValueError(
-                f"action of sub-env {i} (world {i // self.n_robots}, robot "
-                f"{i % self.n_robots}) is not finite: {actions[i]}"
-            )
+        actions, self._actions = self._actions, None
 
         n = self.n_robots
         obs = np.empty((self.num_envs, self.obs_dim), dtype=np.float32)
@@ -213,7 +217,7 @@ class FlockingVecEnv(VecEnv):
             contacts[block] = result.contacts
             for k, name in enumerate(TERMS):
                 terms[k, block] = result.terms[name]
-            if world.t >= self.max_cycles:
+            if result.truncated:
                 # Truncation, not termination: SB3 bootstraps V(terminal_observation).
                 dones[block] = True
                 # SB3 wants one dict per sub-env; rows of this fresh array stay valid.
@@ -221,9 +225,7 @@ class FlockingVecEnv(VecEnv):
                     {"TimeLimit.truncated": True, "terminal_observation": row}
                     for row in result.observations
                 ]
-                rng = self._rngs[w]
-                assert rng is not None
-                obs[block] = world.reset(rng)
+                obs[block] = world.reset()  # no seed: the world's generator goes on
             else:
                 obs[block] = result.observations
         self.reward_terms = dict(zip(TERMS, terms, strict=True))
