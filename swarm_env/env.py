@@ -41,8 +41,11 @@ class FlockingEnv(ParallelEnv):
     ``Box(-1, 1, (2,), float32)`` per robot: the displacement in the robot's own frame, as a
     fraction of the motion bound ``max_step``. Finite values outside [-1, 1] are clipped per
     component, then the vector's norm is capped at 1, so no robot moves more than
-    ``max_step`` in a step. NaN or inf, a wrong shape, a non-numeric dtype, or a missing or
-    unknown agent raise ``ValueError`` naming the agent, and the world is left unchanged.
+    ``max_step`` in a step. An action is two real numbers (int, uint or float arrays, or
+    Python/NumPy ints and floats; ``[10**20, 0]`` is clipped like ``[1, 0]``). NaN or inf,
+    bool, complex, string or object values (in any mix), a wrong shape, or a missing or
+    unknown agent raise ``ValueError`` naming the agent, and the world is left unchanged
+    (the rule is ``swarm_env.inputs``'s, the same as ``FlockingVecEnv``'s).
     With ``activation="asynchronous"`` an inactive robot's action is ignored for that step.
 
     ## Observation Space
@@ -75,7 +78,12 @@ class FlockingEnv(ParallelEnv):
     ## Starting State
     Distinct positions drawn uniformly in the scenario's start square (side √(N·area per
     robot)), outside obstacles, at least ``min_start_spacing`` apart; or explicit positions
-    with ``reset(options={"positions": array (N, 2)})``.
+    with ``reset(options={"positions": array (N, 2)})``: real numbers, finite, within
+    ``swarm_env.inputs.POSITION_LIMIT``·d_u (10⁶·d_u) of the origin per coordinate,
+    distinct, outside obstacles. ``reset(seed)`` takes an int >= 0 or None (the generator
+    goes on). A refused reset raises ``ValueError`` and changes nothing. ``step()``,
+    ``metrics()``, ``state()``, ``positions`` and ``render()`` before the first ``reset()``
+    raise ``RuntimeError``.
 
     ## Episode End
     Truncation after ``max_cycles`` steps (every agent at once). There is no termination:

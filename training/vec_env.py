@@ -21,6 +21,13 @@ follows SB3's ``VecEnv`` contract as ``DummyVecEnv`` does:
   generator, as ``FlockingEnv.reset()`` without a seed does. So world ``w`` replays exactly
   what ``flocking_v0.parallel_env(**same_kwargs)`` does after ``reset(seed=s + w)`` (the
   tests check it), and SuperSuit's ``concat_vec_envs_v1`` uses the same ``seed + i`` rule.
+  Pending seeds and options live in SB3's own ``_seeds`` and ``_options`` (one entry per
+  sub-env; the robots of a world share their world's).
+- The world owns the episode rules (seed rule, start positions, truncation, action
+  validation in ``swarm_env.inputs``); this class only reshapes, so an input is accepted or
+  refused exactly as ``FlockingEnv`` does it, and a refused ``reset``, ``set_options`` or
+  ``step`` changes nothing (``reset`` checks and draws every world's start before it resets
+  any).
 - Rewards are float32 ``(num_envs,)``; dones bool ``(num_envs,)``; ``infos`` a list of
   ``num_envs`` fresh dicts, empty except on truncation.
 - Each reward term (``swarm_env.rewards.TERMS``) is reported once per step for the whole
