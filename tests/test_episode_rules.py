@@ -219,12 +219,10 @@ def step_parallel(value: Any) -> tuple[FlockingEnv, Callable[[], Any]]:
 def step_vec(value: Any, as_array: bool) -> tuple[FlockingEnv, Callable[[], Any]]:
     venv = FlockingVecEnv(n_worlds=1, seed=0, n_robots=N, scenario="open")
     venv.reset()
-    rows: list[Any] = [np.zeros(2), value, np.zeros(2)]
+    batch: Any = [np.zeros(2), value, np.zeros(2)]  # one action per sub-env
     if as_array:
         # One array for the batch, as SB3 passes it: the value's dtype is the batch's.
-        batch: Any = np.array([np.zeros(2), value, np.zeros(2)], dtype=value.dtype)
-    else:
-        batch = rows
+        batch = np.array(batch, dtype=value.dtype)
     return venv.envs[0], lambda: venv.step(batch)
 
 
