@@ -1,4 +1,7 @@
-"""Training end to end: config files, PPO runs, checkpoints, resume, the SuperSuit route."""
+"""Training end to end: config files, PPO runs, checkpoints, the SuperSuit route.
+
+The command's run folders, resume branches, bad inputs and signals: test_train_cli.py.
+"""
 
 from __future__ import annotations
 
@@ -12,10 +15,11 @@ import torch
 from stable_baselines3 import PPO
 
 from swarm_env import flocking_v0
+from swarm_env.cli import main as cli_main
 from swarm_env.rewards import TERMS
 from training.config import ConfigError, TrainConfig, load_config
 from training.supersuit_route import make_supersuit_vec_env
-from training.train import main, new_run_dir, train
+from training.train import choose_run_dir, main, train
 
 CONFIGS = sorted(glob.glob(str(Path(__file__).resolve().parents[1] / "configs" / "*.toml")))
 # A tiny run: 2 worlds x 4 robots, rollouts of 32 steps x 8 sub-envs = 256 timesteps.
@@ -99,34 +103,12 @@ def test_same_seed_same_parameters(tmp_path: Path) -> None:
                 "run_name": name,
             },
         )
-        return parameters(train(cfg, new_run_dir(cfg)))
+        run_dir, _ = choose_run_dir(tmp_path / name, overwrite=False)
+        return parameters(train(cfg, run_dir))
 
     a, b, c = run(7, "a"), run(7, "b"), run(8, "c")
     assert torch.equal(a, b)
     assert not torch.equal(a, c)
-
-
-def test_resume_continues_the_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    out = tmp_path / "runs"
-    base = [*TINY, f"--output-dir={out}", "--checkpoint-every=512"]
-    assert main([*base, "--total-timesteps=1024"]) == 0
-    run = out / "fig7_n4_s0"
-    ckpt = run / "checkpoints" / "model_512_steps.zip"
-    assert ckpt.is_file()
-
-    assert main(["--resume", str(ckpt), "--total-timesteps=1536", "--no-progress-bar"]) == 0
-    model = PPO.load(run / "model.zip", device="cpu")
-    assert model.num_timesteps == 1536  # 512 from the checkpoint + 1024 more
-    assert load_config(run / "config.toml").total_timesteps == 1536
-    assert [p.name for p in (run / "tb").iterdir()] == ["PPO_1"]  # the same curve goes on
-    assert not (out / "fig7_n4_s0_2").exists()
-
-    # A resumed run may not become a different experiment.
-    capsys.readouterr()
-    assert main(["--resume", str(ckpt), "--n-robots=5"]) == 2
-    assert "cannot change ['env']" in capsys.readouterr().err
-    assert main(["--resume", str(run / "nope.zip")]) == 2
-    assert "no such checkpoint" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(
@@ -155,14 +137,14 @@ def test_bad_config_files_give_clear_errors(
     with pytest.raises(ConfigError) as err:
         load_config(path)
     assert message in str(err.value) and str(path) in str(err.value)
-    assert main(["--config", str(path), "--print-config"]) == 2
+    assert cli_main(["train", "--config", str(path), "--print-config"]) == 2
     assert message in capsys.readouterr().err
 
 
 def test_missing_config_file_and_bad_override(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["--config", "/nonexistent/x.toml"]) == 2
+    assert cli_main(["train", "--config", "/nonexistent/x.toml"]) == 2
     assert "no such config file" in capsys.readouterr().err
-    assert main(["--set", "seed", "--print-config"]) == 2
+    assert cli_main(["train", "--set", "seed", "--print-config"]) == 2
     assert "must look like key=value" in capsys.readouterr().err
 
 
