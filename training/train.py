@@ -14,9 +14,9 @@ One run folder holds everything about a run::
 
 Examples::
 
-    swarm-env train --config configs/fig7_small.toml
+    swarm-env train --config configs/fig7_short.toml
     swarm-env train --scenario corridor --n-robots 10 --total-timesteps 200000 --seed 1
-    swarm-env train --config configs/fig7_small.toml --set ppo.learning_rate=1e-4
+    swarm-env train --config configs/fig7_short.toml --set ppo.learning_rate=1e-4
     swarm-env train --resume runs/fig7_n20_s0/checkpoints/model_200000_steps.zip
 
 The rules (docs/training.md has them in full):
@@ -73,6 +73,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 from swarm_env.clitools import (
     CommandError,
     Parser,
+    check_writable,
     nonnegative_int,
     output_dir,
     positive_int,
@@ -856,6 +857,7 @@ def plan_resume(args: argparse.Namespace) -> Plan:
     parent = run_dir_of(checkpoint)
     moved = (cfg.output_dir, cfg.run_name) != (saved.output_dir, saved.run_name)
     if not moved and can_continue_in_place(parent, checkpoint):
+        check_writable(parent, what="run folder")
         return Plan(cfg, parent, resume=checkpoint, in_place=True)
     where = Path(cfg.output_dir) if cfg.output_dir != saved.output_dir else parent.parent
     name = (
