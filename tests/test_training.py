@@ -111,34 +111,40 @@ def test_same_seed_same_parameters(tmp_path: Path) -> None:
     assert not torch.equal(a, c)
 
 
+# Each message names the file, the key and the value; the fragments are the parts that say so.
 @pytest.mark.parametrize(
-    ("text", "message"),
+    ("text", "fragments"),
     [
-        ("totl_timesteps = 5\n", "unknown key 'totl_timesteps' (did you mean 'total_timesteps'?)"),
-        ("[ppo]\nlearning_rat = 0.1\n", "[ppo] unknown key 'learning_rat'"),
-        ("[env]\nn_robot = 3\n", "[env] unknown key 'n_robot'"),
-        ("seed = 'one'\n", "seed must be an int >= 0, got 'one' (str)"),
-        ("total_timesteps = 1.5e5\n", "total_timesteps must be an int >= 1"),
-        ("progress_bar = 1\n", "progress_bar must be true or false"),
-        ("[ppo]\ngamma = 1.5\n", "ppo.gamma must be a number in (0, 1]"),
-        ("[ppo]\nnet_arch = [64, 'x']\n", "ppo.net_arch must be a list of ints"),
-        ("[env]\nscenario = 'fig8'\n", "scenario must be a Scenario or one of ['corridor'"),
-        ("[env]\nn_robots = 0\n", "n_robots must be an int >= 1, got 0"),
-        ("[env.reward_weights]\nsafty = 1.0\n", "unknown term(s) ['safty']"),
-        ("[env]\nrender_mode = 'human'\n", "env.render_mode cannot be set"),
-        ("seed = \n", "not valid TOML"),
+        (
+            "totl_timesteps = 5\n",
+            ("unknown key 'totl_timesteps'", "did you mean 'total_timesteps'"),
+        ),
+        ("[ppo]\nlearning_rat = 0.1\n", ("[ppo]", "unknown key 'learning_rat'", "'learning_rate'")),
+        ("[env]\nn_robot = 3\n", ("[env]", "unknown key 'n_robot'", "'n_robots'")),
+        ("seed = 'one'\n", ("seed must be an int >= 0", "got 'one'")),
+        ("total_timesteps = 1.5e5\n", ("total_timesteps must be an int >= 1", "150000.0")),
+        ("progress_bar = 1\n", ("progress_bar must be true or false", "got 1")),
+        ("[ppo]\ngamma = 1.5\n", ("ppo.gamma must be", "1", "got 1.5")),
+        ("[ppo]\nnet_arch = [64, 'x']\n", ("ppo.net_arch must be a list of ints", "'x'")),
+        ("[env]\nscenario = 'fig8'\n", ("scenario must be", "'corridor'", "'fig8'")),
+        ("[env]\nn_robots = 0\n", ("n_robots must be an int >= 1, got 0",)),
+        ("[env.reward_weights]\nsafty = 1.0\n", ("'safty'", "safety")),
+        ("[env]\nrender_mode = 'human'\n", ("env.render_mode cannot be set",)),
+        ("seed = \n", ("not valid TOML",)),
     ],
 )
 def test_bad_config_files_give_clear_errors(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str, message: str
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str, fragments: tuple[str, ...]
 ) -> None:
     path = tmp_path / "bad.toml"
     path.write_text(text)
     with pytest.raises(ConfigError) as err:
         load_config(path)
-    assert message in str(err.value) and str(path) in str(err.value)
+    message = str(err.value)
+    assert message.startswith(str(path)) and all(f in message for f in fragments), message
     assert cli_main(["train", "--config", str(path), "--print-config"]) == 2
-    assert message in capsys.readouterr().err
+    err_lines = capsys.readouterr().err.strip().splitlines()
+    assert err_lines == [f"swarm-env train: {message}"]
 
 
 def test_missing_config_file_and_bad_override(capsys: pytest.CaptureFixture[str]) -> None:
