@@ -6,7 +6,8 @@ module path and imported by name, so ``swarm_env`` itself imports nothing from
 ``baselines`` or ``training`` (the layers contract in ``pyproject.toml`` checks it).
 
 A command reports a bad input by raising ``swarm_env.clitools.CommandError``: it is
-printed as one line, ``swarm-env CMD: message``, and the exit status is 2.
+printed as one line, ``swarm-env CMD: message``, and the exit status is 2. Ctrl-C outside a
+command's own handling is one line too, with exit status 130.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from swarm_env.checks import did_you_mean
 from swarm_env.clitools import CommandError
 
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -43,15 +45,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     name, rest = args[0], args[1:]
     if name not in COMMANDS:
-        print(f"swarm-env: unknown command {name!r}\n{USAGE}", file=sys.stderr)
+        hint = did_you_mean(name, COMMANDS)
+        print(f"swarm-env: unknown command {name!r}{hint}\n{USAGE}", file=sys.stderr)
         return 2
-    module = importlib.import_module(COMMANDS[name][0])
-    entry = getattr(module, f"{name}_main", None) or module.main
     try:
+        module = importlib.import_module(COMMANDS[name][0])
+        entry = getattr(module, f"{name}_main", None) or module.main
         return int(entry(rest) or 0)
     except CommandError as e:
         print(f"swarm-env {name}: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # A command with work worth saving (train) handles the signal itself; anywhere
+        # else (importing torch, say) Ctrl-C ends the command with one line, not a trace.
+        print(f"swarm-env {name}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
