@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The project's test command (README quick start; .ci/run calls it).
-# Installs what the tests need on a fresh machine, then runs the linters, the type checker
-# and the whole test suite, slow tests included. Set SWARM_ENV_FAST=1 to skip the tests
-# marked slow (the script then says how many it skipped).
+# Installs what the tests need on a fresh machine, then runs the linters, the type checker,
+# the import contracts (swarm_env < baselines < training, see pyproject.toml) and the whole
+# test suite, slow tests included. Set SWARM_ENV_FAST=1 to skip the tests marked slow (the
+# script then says how many it skipped).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -21,6 +22,11 @@ echo "== ruff"
 
 echo "== mypy"
 "$PY" -m mypy
+
+echo "== import contracts"
+# lint-imports through $PY (the interpreter the dev extra went into); it puts the cwd first
+# on sys.path, so this checkout's packages are analysed. --no-cache: no cache folder left.
+"$PY" -c "from importlinter.cli import lint_imports_command as c; c()" --no-cache
 
 echo "== pytest"
 marker=()
