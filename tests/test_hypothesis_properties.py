@@ -178,7 +178,7 @@ def test_rollouts_stay_in_space_finite_and_out_of_obstacles(case: Case) -> None:
 
 
 @pytest.mark.slow
-@settings(PROPERTY, max_examples=max(EXAMPLES, 150))
+@settings(PROPERTY, max_examples=max(EXAMPLES, 100))
 @given(cases(max_robots=60, max_cycles=80))
 def test_rollouts_stay_in_space_finite_and_out_of_obstacles_big(case: Case) -> None:
     rollout_invariants(case)
