@@ -20,6 +20,7 @@ import difflib
 import math
 import numbers
 from collections.abc import Iterable, Sequence
+from typing import NoReturn
 
 import numpy as np
 
@@ -60,7 +61,7 @@ def _in_bounds(
     )
 
 
-def fail(name: str, allowed: str, value: object, error: type[Exception] = ValueError) -> None:
+def fail(name: str, allowed: str, value: object, error: type[Exception] = ValueError) -> NoReturn:
     """Raise ``error("<name> must be <allowed>, got <value!r>")``."""
     raise error(f"{name} must be {allowed}, got {value!r}")
 
@@ -74,10 +75,12 @@ def as_int(
     lt: int | None = None,
     le: int | None = None,
     error: type[Exception] = ValueError,
+    hint: str = "",
 ) -> int:
-    """``value`` as a Python ``int`` within the bounds, or ``error`` naming ``name``."""
+    """``value`` as a Python ``int`` within the bounds, or ``error`` naming ``name``;
+    ``hint`` is added to the message in parentheses (e.g. what the bounds mean)."""
     bounds = _bounds_text(gt, ge, lt, le)
-    allowed = "an int" + (f" {bounds}" if bounds else "")
+    allowed = "an int" + (f" {bounds}" if bounds else "") + (f" ({hint})" if hint else "")
     if not is_int(value):
         fail(name, allowed, value, error)
     v = int(value)  # type: ignore[call-overload]  # is_int checked it is an integer
@@ -95,10 +98,12 @@ def as_float(
     lt: float | None = None,
     le: float | None = None,
     error: type[Exception] = ValueError,
+    hint: str = "",
 ) -> float:
-    """``value`` as a finite Python ``float`` within the bounds, or ``error`` naming ``name``."""
+    """``value`` as a finite Python ``float`` within the bounds, or ``error`` naming ``name``;
+    ``hint`` is added to the message in parentheses (e.g. what the bounds mean)."""
     bounds = _bounds_text(gt, ge, lt, le)
-    allowed = "a finite number" + (f" {bounds}" if bounds else "")
+    allowed = "a finite number" + (f" {bounds}" if bounds else "") + (f" ({hint})" if hint else "")
     if not is_real(value):
         fail(name, allowed, value, error)
     assert isinstance(value, numbers.Real)
@@ -141,3 +146,16 @@ def check_known(
             f"{what}: unknown key {key!r}{did_you_mean(str(key), allowed)}{more}; "
             f"allowed: {sorted(allowed)}"
         )
+
+
+def as_pair(name: str, value: object, error: type[Exception] = ValueError) -> tuple[float, float]:
+    """``value`` (a sequence or array of two real numbers, NumPy scalars included, no bools)
+    as a tuple of two finite Python floats, or ``error`` naming ``name``."""
+    allowed = "two finite numbers"
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):  # ragged input
+        fail(name, allowed, value, error)
+    if arr.shape != (2,) or arr.dtype.kind not in "iuf" or not np.all(np.isfinite(arr)):
+        fail(name, allowed, value, error)
+    return (float(arr[0]), float(arr[1]))

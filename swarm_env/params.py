@@ -2,25 +2,95 @@
 
 Names follow Lee & Chong (2008): ``d_u`` is the uniform distance, ``sensing_radius`` is the
 sensing boundary SB, ``d_v`` is the distance of the virtual point p_v (paper §4.1, §5).
-Every value is checked in ``__post_init__``; a bad value raises ``ValueError`` naming the
-parameter and what is allowed. Derived values are properties, never stored twice.
+Every value is checked on construction with ``swarm_env.checks``; a bad value raises
+``ValueError`` naming the parameter and what is allowed, an unknown keyword ``TypeError``
+with the closest known one. Derived values are properties, never stored twice.
+
+Bounds. Every parameter is bounded to what the float64 world and the float32 observations
+can carry, so that no accepted value gives inf or NaN: lengths are within ``[1e-6, 1e6]``
+(``d_u``) and within ``[1e-3, 1e3]·d_u`` (the other lengths), so squared lengths stay far
+inside float64 and observations far inside float32; reward weights are at most ``1e6``;
+everything the world places or moves stays within ``±1e9·d_u`` (``coordinate_limit``),
+where float64 still resolves ``1e-7·d_u``, far below the motion margin ``1e-3·d_u``. The
+memory a world would need (``estimated_bytes``) must fit ``memory_limit()``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
-from dataclasses import dataclass, field
-from typing import Any
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, cast
+
+from swarm_env.checks import as_choice, as_float, as_int, check_known
+from swarm_env.scenarios import SCENARIOS, Scenario, get_scenario
 
 ACTIVATIONS = ("synchronous", "asynchronous")
 FRAMES = ("goal", "random")
 RENDER_MODES = ("human", "rgb_array")
 
+# d_u in [D_U_MIN, D_U_MAX]: d_u² and d_u⁻² stay normal float64 numbers with room to spare
+# (the reward divides by d_u², metrics square lengths of up to coordinate_limit).
+D_U_MIN, D_U_MAX = 1e-6, 1e6
+# The other lengths (SB, d_v, max_step, safety_distance) within these multiples of d_u.
+LENGTH_MIN_DU, LENGTH_MAX_DU = 1e-3, 1e3
+# Each reward weight at most this: the reward, at most 7 weights in magnitude, stays a
+# well-scaled float32 (what SB3's buffers store).
+WEIGHT_MAX = 1e6
+# Everything the world places or moves stays within ±COORDINATE_LIMIT_DU·d_u.
+COORDINATE_LIMIT_DU = 1e9
+# Caps on K and L: an observation of 2 + 3K + L floats per robot stays a practical policy
+# input, and 4096 rays (0.09° apart) resolve far more than obstacle edges need.
+MAX_NEIGHBORS = 4096
+MAX_LIDAR_RAYS = 4096
+# Defaults of the lengths in units of d_u, as the paper states them (§5).
+LENGTH_DEFAULTS_DU = {"sensing_radius": 3.5, "d_v": 1.2, "max_step": 0.1, "safety_distance": 0.5}
+# The environment variable that overrides memory_limit() (a number of bytes).
+MEMORY_LIMIT_ENV = "SWARM_ENV_MEMORY_LIMIT"
+
+# Memory model of one world and its PettingZoo env at its peak (a step: observations,
+# neighbour arrays, reward terms, the per-agent dicts), in bytes. Calibrated on peak RSS
+# (reset and steps of FlockingEnv in fig7 and open, N = 1,000 .. 100,000, K = 16 and 64,
+# L = 32 and 256, both frames); the model lies 3-10 % above what was measured.
+_BYTES_PER_ROBOT = 800  # positions, displacements, per-agent names, spaces and dicts
+_BYTES_PER_ROBOT_NEIGHBOR = 120  # neighbour indices, distances, offsets, reward triangle
+_BYTES_PER_ROBOT_RAY = 16  # lidar slots of the observation and the lidar's temporaries
+_BYTES_PER_ROBOT_RAY_RANDOM = 16  # frame="random": each robot's own (L, 2) ray directions
+_BYTES_PER_EDGE = 400  # the obstacle field's per-edge arrays
+_BYTES_PER_EDGE_RAY = 8  # the lidar's table of ray-edge denominators
+
+
+def memory_limit() -> int | None:
+    """The most memory (bytes) a world may be estimated to need: the value of the
+    environment variable ``SWARM_ENV_MEMORY_LIMIT`` if set, else the machine's physical
+    memory; None (no check) where neither is known."""
+    text = os.environ.get(MEMORY_LIMIT_ENV)
+    if text is not None:
+        try:
+            return int(float(text))
+        except ValueError:
+            raise ValueError(
+                f"{MEMORY_LIMIT_ENV} must be a number of bytes, got {text!r}"
+            ) from None
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def _gigabytes(n: float) -> str:
+    return f"{n / 1e9:.3g} GB"
+
 
 @dataclass(frozen=True)
 class RewardWeights:
     """Weights of the reward terms (see ``swarm_env.rewards``); 0 switches a term off.
+
+    Every weight is a number in [0, 1e6] (NumPy scalars are accepted); it is stored as a
+    Python float.
 
     Attributes:
         distance_matrix: weight of the Distance-Matrix shaping term (paper eq. 1).
@@ -38,30 +108,23 @@ class RewardWeights:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"reward weight {f.name!r} must be a number, got {value!r}")
-            if not math.isfinite(value) or value < 0:
-                raise ValueError(f"reward weight {f.name!r} must be finite and >= 0, got {value!r}")
-            object.__setattr__(self, f.name, float(value))
+            value = as_float(f"reward_weights.{f.name}", getattr(self, f.name), ge=0, le=WEIGHT_MAX)
+            object.__setattr__(self, f.name, value)
 
     @classmethod
-    def from_any(cls, value: RewardWeights | dict[str, float] | None) -> RewardWeights:
-        """Build from a ``RewardWeights``, a dict of some weights (others default), or None."""
+    def from_any(cls, value: RewardWeights | Mapping[str, float] | None) -> RewardWeights:
+        """Build from a ``RewardWeights``, a mapping of some weights (others default), or
+        None (all defaults); an unknown term raises ``ValueError`` with the closest one."""
         if value is None:
             return cls()
         if isinstance(value, cls):
             return value
-        if isinstance(value, dict):
-            names = {f.name for f in dataclasses.fields(cls)}
-            unknown = sorted(set(value) - names)
-            if unknown:
-                raise ValueError(
-                    f"reward_weights: unknown term(s) {unknown}; allowed: {sorted(names)}"
-                )
+        if isinstance(value, Mapping):
+            check_known("reward_weights", value, [f.name for f in dataclasses.fields(cls)])
             return cls(**value)
         raise ValueError(
-            f"reward_weights must be a RewardWeights, a dict or None, got {type(value).__name__}"
+            "reward_weights must be a RewardWeights, a mapping of weights or None, "
+            f"got {type(value).__name__}"
         )
 
 
@@ -116,128 +179,173 @@ class ObservationLayout:
         }
 
 
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class FlockingParams:
     """All parameters of the flocking world and its environment.
 
+    The constructor takes the inputs (below, with their defaults); the attributes hold the
+    resolved values, precisely typed: the lengths left None become their default multiple
+    of d_u, ``scenario`` is always a ``Scenario`` and ``reward_weights`` a
+    ``RewardWeights``. Integers and numbers may be NumPy scalars; they are stored as Python
+    ``int``/``float``.
+
     Attributes:
-        n_robots: number of robots N (>= 1).
-        d_u: the uniform distance d_u of the lattice (paper §2), > 0.
-        sensing_radius: the sensing boundary SB (paper §2); default 3.5·d_u (paper §5).
-        d_v: distance of the virtual point p_v (paper §4.1); default 1.2·d_u (paper §5).
-        max_step: the motion bound per step (v_max·dt) in world units; an action of norm 1
-            moves a robot this far. Default 0.1·d_u.
-        dt: seconds per step, used only to label time axes (Fig. 8 is in seconds).
-        max_cycles: steps per episode before truncation.
-        scenario: a scenario name (``swarm_env.scenarios.SCENARIOS``) or a ``Scenario``.
+        n_robots: number of robots N, an int >= 1 (and the world must fit in memory, see
+            ``estimated_bytes``).
+        d_u: the uniform distance d_u of the lattice (paper §2), in [1e-6, 1e6].
+        sensing_radius: the sensing boundary SB (paper §2), in [1e-3, 1e3]·d_u; default
+            3.5·d_u (paper §5).
+        d_v: distance of the virtual point p_v (paper §4.1), in [1e-3, 1e3]·d_u; default
+            1.2·d_u (paper §5).
+        max_step: the motion bound per step (v_max·dt) in world units, in [1e-3, 1e3]·d_u;
+            an action of norm 1 moves a robot this far. Default 0.1·d_u.
+        dt: seconds per step, in (0, 1e6]; used only to label time axes (Fig. 8 is in
+            seconds).
+        max_cycles: steps per episode before truncation, an int >= 1 with
+            max_cycles·max_step <= 1e9·d_u (the farthest a robot can travel).
+        scenario: a scenario name (``swarm_env.scenarios.SCENARIOS``), built in units of
+            d_u, or a ``Scenario``, used as given, in world units (it is not scaled by d_u:
+            pass ``scenario.scaled(d_u)`` for that). Its coordinates must lie within
+            ±1e9·d_u.
         activation: ``"synchronous"`` (every robot moves every step) or ``"asynchronous"``
             (each robot is active with probability ``activation_prob`` per step).
-        activation_prob: probability that a robot is active in a step (asynchronous only).
+        activation_prob: probability that a robot is active in a step (asynchronous only),
+            in (0, 1].
         frame: ``"goal"`` (each robot's x axis points along the goal direction) or
             ``"random"`` (each robot's frame is rotated by its own random angle, drawn at
             reset: no common compass).
-        n_neighbors: K, the number of nearest visible robots in the observation.
-        n_lidar_rays: L, the number of lidar rays in the observation.
-        safety_distance: robots closer than this are penalised (reward) and counted.
-        du_tolerance: δ, a pair is "at d_u" when |dist - d_u| <= δ·d_u (metrics).
-        reward_weights: weights of the reward terms (a ``RewardWeights`` or a dict).
+        n_neighbors: K, the number of nearest visible robots in the observation, 2 .. 4096.
+        n_lidar_rays: L, the number of lidar rays in the observation, 4 .. 4096.
+        safety_distance: robots closer than this are penalised (reward) and counted, in
+            [1e-3, 1e3]·d_u; default 0.5·d_u.
+        du_tolerance: δ in (0, 0.5); a pair is "at d_u" when |dist - d_u| <= δ·d_u
+            (metrics).
+        reward_weights: weights of the reward terms: a ``RewardWeights``, a mapping of some
+            weights (the others 1.0) or None (all 1.0); each in [0, 1e6].
         render_mode: None, ``"human"`` or ``"rgb_array"``.
     """
 
-    n_robots: int = 100
-    d_u: float = 1.0
-    # None means "the paper's default in units of d_u", filled in by __post_init__.
-    sensing_radius: float = None  # type: ignore[assignment]
-    d_v: float = None  # type: ignore[assignment]
-    max_step: float = None  # type: ignore[assignment]
-    dt: float = 0.1
-    max_cycles: int = 1000
-    scenario: Any = "fig7"
-    activation: str = "synchronous"
-    activation_prob: float = 0.5
-    frame: str = "goal"
-    n_neighbors: int = 16
-    n_lidar_rays: int = 32
-    safety_distance: float = None  # type: ignore[assignment]
-    du_tolerance: float = 0.1
-    reward_weights: Any = field(default_factory=RewardWeights)
-    render_mode: str | None = None
+    n_robots: int
+    d_u: float
+    sensing_radius: float
+    d_v: float
+    max_step: float
+    dt: float
+    max_cycles: int
+    scenario: Scenario
+    activation: str
+    activation_prob: float
+    frame: str
+    n_neighbors: int
+    n_lidar_rays: int
+    safety_distance: float
+    du_tolerance: float
+    reward_weights: RewardWeights
+    render_mode: str | None
 
-    def __post_init__(self) -> None:
-        def check(name: str, ok: bool, allowed: str) -> None:
-            if not ok:
-                raise ValueError(f"{name} must be {allowed}, got {getattr(self, name)!r}")
+    def __init__(
+        self,
+        n_robots: int = 100,
+        d_u: float = 1.0,
+        sensing_radius: float | None = None,
+        d_v: float | None = None,
+        max_step: float | None = None,
+        dt: float = 0.1,
+        max_cycles: int = 1000,
+        scenario: str | Scenario = "fig7",
+        activation: str = "synchronous",
+        activation_prob: float = 0.5,
+        frame: str = "goal",
+        n_neighbors: int = 16,
+        n_lidar_rays: int = 32,
+        safety_distance: float | None = None,
+        du_tolerance: float = 0.1,
+        reward_weights: RewardWeights | Mapping[str, float] | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        # The inputs as given, so that replace() re-derives what was left to the defaults.
+        inputs = dict(locals())
+        del inputs["self"]
+        put = object.__setattr__
+        put(self, "_inputs", inputs)
+        put(self, "n_robots", as_int("n_robots", n_robots, ge=1))
+        du = as_float("d_u", d_u, ge=D_U_MIN, le=D_U_MAX)
+        put(self, "d_u", du)
+        lengths = {"sensing_radius": sensing_radius, "d_v": d_v, "max_step": max_step}
+        lengths["safety_distance"] = safety_distance
+        lo, hi = LENGTH_MIN_DU * du, LENGTH_MAX_DU * du
+        for name, value in lengths.items():
+            if value is None:
+                length = LENGTH_DEFAULTS_DU[name] * du
+            else:
+                length = as_float(name, value, ge=lo, le=hi, hint=f"[1e-3, 1e3]·d_u, d_u = {du:g}")
+            put(self, name, length)
+        put(self, "dt", as_float("dt", dt, gt=0, le=1e6))
+        put(self, "max_cycles", as_int("max_cycles", max_cycles, ge=1))
+        if self.max_cycles * self.max_step > self.coordinate_limit:
+            raise ValueError(
+                f"max_cycles must be <= {math.floor(self.coordinate_limit / self.max_step)} "
+                f"for max_step = {self.max_step:g} (max_cycles·max_step <= 1e9·d_u), "
+                f"got {max_cycles!r}"
+            )
+        put(self, "activation", as_choice("activation", activation, ACTIVATIONS))
+        put(self, "activation_prob", as_float("activation_prob", activation_prob, gt=0, le=1))
+        put(self, "frame", as_choice("frame", frame, FRAMES))
+        put(self, "n_neighbors", as_int("n_neighbors", n_neighbors, ge=2, le=MAX_NEIGHBORS))
+        put(self, "n_lidar_rays", as_int("n_lidar_rays", n_lidar_rays, ge=4, le=MAX_LIDAR_RAYS))
+        put(self, "du_tolerance", as_float("du_tolerance", du_tolerance, gt=0, lt=0.5))
+        put(self, "reward_weights", RewardWeights.from_any(reward_weights))
+        if render_mode is not None:
+            render_mode = as_choice("render_mode", render_mode, RENDER_MODES)
+        put(self, "render_mode", render_mode)
+        if isinstance(scenario, Scenario):
+            put(self, "scenario", scenario)
+        else:
+            put(self, "scenario", get_scenario(scenario, du))
+        self._check_extent()
+        self._check_memory()
 
-        def positive(name: str) -> None:
-            v = getattr(self, name)
-            check(name, _is_number(v) and math.isfinite(v) and v > 0, "a finite number > 0")
-            object.__setattr__(self, name, float(v))
+    def _check_extent(self) -> None:
+        """Refuse a scenario whose coordinates (or whose start box for N robots) reach
+        beyond ``coordinate_limit``."""
+        extent = self.scenario.extent(self.n_robots)
+        if extent > self.coordinate_limit:
+            raise ValueError(
+                f"scenario {self.scenario.name!r} reaches {extent:g} from the origin (its "
+                f"obstacles, goal line, bounds or start box for {self.n_robots} robots); "
+                f"coordinates must lie within 1e9·d_u = {self.coordinate_limit:g}"
+            )
 
-        check("n_robots", _is_int(self.n_robots) and self.n_robots >= 1, "an int >= 1")
-        positive("d_u")
-        # Defaults in units of d_u, as the paper states them (§5).
-        for name, factor in (
-            ("sensing_radius", 3.5),
-            ("d_v", 1.2),
-            ("max_step", 0.1),
-            ("safety_distance", 0.5),
-        ):
-            if getattr(self, name) is None:
-                object.__setattr__(self, name, factor * self.d_u)
-            positive(name)
-        positive("dt")
-        check("max_cycles", _is_int(self.max_cycles) and self.max_cycles >= 1, "an int >= 1")
-        check("activation", self.activation in ACTIVATIONS, f"one of {ACTIVATIONS}")
-        check(
-            "activation_prob",
-            _is_number(self.activation_prob) and 0 < self.activation_prob <= 1,
-            "a number in (0, 1]",
-        )
-        object.__setattr__(self, "activation_prob", float(self.activation_prob))
-        check("frame", self.frame in FRAMES, f"one of {FRAMES}")
-        check("n_neighbors", _is_int(self.n_neighbors) and self.n_neighbors >= 2, "an int >= 2")
-        check("n_lidar_rays", _is_int(self.n_lidar_rays) and self.n_lidar_rays >= 4, "an int >= 4")
-        check(
-            "du_tolerance",
-            _is_number(self.du_tolerance) and 0 < self.du_tolerance < 0.5,
-            "a number in (0, 0.5)",
-        )
-        check(
-            "render_mode",
-            self.render_mode is None or self.render_mode in RENDER_MODES,
-            f"None or one of {RENDER_MODES}",
-        )
-        object.__setattr__(self, "reward_weights", RewardWeights.from_any(self.reward_weights))
-        # Imported here: scenarios imports this module for nothing, but keeps params light.
-        from swarm_env.scenarios import Scenario, get_scenario
+    def _check_memory(self) -> None:
+        limit = memory_limit()
+        need = self.estimated_bytes
+        if limit is not None and need > limit:
+            raise ValueError(
+                f"n_robots={self.n_robots}, n_neighbors={self.n_neighbors}, "
+                f"n_lidar_rays={self.n_lidar_rays} would need about {_gigabytes(need)} "
+                f"(FlockingParams.estimated_bytes), more than the limit of "
+                f"{_gigabytes(limit)} (physical memory, or {MEMORY_LIMIT_ENV})"
+            )
 
-        if not isinstance(self.scenario, Scenario):
-            object.__setattr__(self, "scenario", get_scenario(self.scenario))
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The parameter names, in order (the keywords of ``flocking_v0.parallel_env``)."""
+        return tuple(f.name for f in dataclasses.fields(cls))
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> FlockingParams:
-        """Build from keyword arguments; an unknown keyword raises ``TypeError``."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(kwargs) - names)
-        if unknown:
-            raise TypeError(f"unknown parameter(s) {unknown}; allowed: {sorted(names)}")
+        """Build from keyword arguments; an unknown keyword raises ``TypeError`` naming it
+        and the closest known one."""
+        check_known("FlockingParams", kwargs, cls.names(), error=TypeError)
         return cls(**kwargs)
 
     def replace(self, **changes: Any) -> FlockingParams:
-        """A copy with some fields changed (validated again)."""
-        names = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(changes) - names)
-        if unknown:
-            raise TypeError(f"unknown parameter(s) {unknown}; allowed: {sorted(names)}")
-        return dataclasses.replace(self, **changes)
+        """A copy with some fields changed, validated again. What the original left to its
+        defaults is derived again: ``FlockingParams(scenario="fig7").replace(d_u=2)`` has
+        SB = 7 and fig7 at d_u = 2. An unknown keyword raises ``TypeError``."""
+        check_known("FlockingParams.replace", changes, self.names(), error=TypeError)
+        inputs = cast("dict[str, Any]", self.__dict__["_inputs"])
+        return self.from_kwargs(**{**inputs, **changes})
 
     # ---- derived values -------------------------------------------------------------------
     @property
@@ -256,5 +364,77 @@ class FlockingParams:
     @property
     def link_distance(self) -> float:
         """Longest lattice link, (1+√3)/2·d_u: midway between d_u and the next lattice
-        distance √3·d_u (DESIGN.md, metrics)."""
+        distance √3·d_u (see ``swarm_env.metrics``)."""
         return 0.5 * (1.0 + math.sqrt(3.0)) * self.d_u
+
+    @property
+    def coordinate_limit(self) -> float:
+        """1e9·d_u: every coordinate the world holds (scenario, start positions, robots
+        after ``max_cycles`` steps) stays within ±this, where float64 still resolves
+        1e-7·d_u."""
+        return COORDINATE_LIMIT_DU * self.d_u
+
+    @property
+    def estimated_bytes(self) -> int:
+        """About how much memory (bytes) one world and its PettingZoo env need at their
+        peak: ``N·(800 + 120·K + 16·L (+ 16·L with frame="random")) + E·(400 + 8·L)`` with
+        E the obstacle edges. Calibrated on measured peak RSS; construction refuses
+        parameters whose estimate exceeds ``memory_limit()``. The SB3 VecEnv needs less (no
+        per-agent dicts) but holds ``n_worlds`` worlds."""
+        k, rays = self.n_neighbors, self.n_lidar_rays
+        per_robot = _BYTES_PER_ROBOT + _BYTES_PER_ROBOT_NEIGHBOR * k + _BYTES_PER_ROBOT_RAY * rays
+        if self.frame == "random":
+            per_robot += _BYTES_PER_ROBOT_RAY_RANDOM * rays
+        edges = sum(len(ob.vertices) for ob in self.scenario.obstacles)
+        per_edge = _BYTES_PER_EDGE + _BYTES_PER_EDGE_RAY * rays
+        return self.n_robots * per_robot + edges * per_edge
+
+
+# ---- generated documentation ----------------------------------------------------------------
+def _attribute_docs(cls: type) -> dict[str, str]:
+    """``name -> text`` from the ``Attributes:`` section of a class docstring (Google
+    style: ``name: text`` at one indent, continuation lines deeper)."""
+    doc = inspect.getdoc(cls) or ""
+    out: dict[str, str] = {}
+    in_section, name = False, ""
+    for line in doc.splitlines():
+        if line.strip() == "Attributes:":
+            in_section = True
+            continue
+        if not in_section:
+            continue
+        if line and not line.startswith(" "):
+            break  # the next section
+        stripped = line.strip()
+        head, sep, text = stripped.partition(": ")
+        if line.startswith("    ") and not line.startswith("     ") and sep and head.isidentifier():
+            name = head
+            out[name] = text
+        elif name and stripped:
+            out[name] += " " + stripped
+    return out
+
+
+def _default_text(cls: type, name: str, default: object) -> str:
+    if cls is FlockingParams and name in LENGTH_DEFAULTS_DU:
+        return f"{LENGTH_DEFAULTS_DU[name]:g}·d_u"
+    if cls is FlockingParams and name == "reward_weights":
+        return "all 1.0"
+    return f"`{default!r}`"
+
+
+def params_table(cls: type = FlockingParams) -> str:
+    """The parameters of ``cls`` (``FlockingParams`` or ``RewardWeights``) as markdown
+    table rows: name, default and the docstring's description (bounds included), in field
+    order. ``scripts/gen_param_docs.py`` writes it into the README and docs."""
+    docs = _attribute_docs(cls)
+    signature = inspect.signature(cls)
+    rows = ["| parameter | default | meaning |", "|---|---|---|"]
+    for f in dataclasses.fields(cls):
+        default = signature.parameters[f.name].default
+        text = docs.get(f.name, "").replace("``", "`").replace("|", "\\|")
+        rows.append(f"| `{f.name}` | {_default_text(cls, f.name, default)} | {text} |")
+    if cls is FlockingParams:
+        rows.append("")
+        rows.append(f"Scenario names: {', '.join(f'`{n}`' for n in SCENARIOS)}.")
+    return "\n".join(rows) + "\n"

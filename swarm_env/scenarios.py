@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env.checks import as_float, as_pair, did_you_mean
 from swarm_env.obstacles import Obstacle, ObstacleField, Patrol
 
 Box = tuple[float, float, float, float]
@@ -51,34 +52,32 @@ class Scenario:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"scenario name must be a non-empty string, got {self.name!r}")
+        where = f"scenario {self.name!r}: "
         obstacles = tuple(self.obstacles)
         for k, ob in enumerate(obstacles):
             if not isinstance(ob, Obstacle):
                 raise ValueError(
-                    f"scenario {self.name!r}: obstacles[{k}] must be a swarm_env.obstacles."
-                    f"Obstacle, got {type(ob).__name__}"
+                    f"{where}obstacles[{k}] must be a swarm_env.obstacles.Obstacle, "
+                    f"got {type(ob).__name__}"
                 )
-        object.__setattr__(self, "obstacles", obstacles)
-        g = np.asarray(self.goal_dir, dtype=float)
-        if g.shape != (2,) or not np.all(np.isfinite(g)) or np.hypot(*g) == 0:
-            raise ValueError(f"scenario {self.name!r}: goal_dir must be a finite nonzero 2-vector")
-        g = g / np.hypot(*g)
-        object.__setattr__(self, "goal_dir", (float(g[0]), float(g[1])))
-        c = np.asarray(self.start_center, dtype=float)
-        if c.shape != (2,) or not np.all(np.isfinite(c)):
-            raise ValueError(f"scenario {self.name!r}: start_center must be a finite 2-vector")
-        object.__setattr__(self, "start_center", (float(c[0]), float(c[1])))
+        put = object.__setattr__
+        put(self, "obstacles", obstacles)
+        gx, gy = as_pair(f"{where}goal_dir", self.goal_dir)
+        norm = math.hypot(gx, gy)
+        if norm == 0:
+            raise ValueError(f"{where}goal_dir must be a finite nonzero 2-vector")
+        put(self, "goal_dir", (gx / norm, gy / norm))
+        put(self, "start_center", as_pair(f"{where}start_center", self.start_center))
         for name in ("start_area_per_robot", "min_start_spacing"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"scenario {self.name!r}: {name} must be > 0, got {v!r}")
+            put(self, name, as_float(where + name, getattr(self, name), gt=0))
         if self.min_start_spacing**2 > 0.5 * self.start_area_per_robot:
             raise ValueError(
-                f"scenario {self.name!r}: min_start_spacing {self.min_start_spacing} is too "
-                f"large for start_area_per_robot {self.start_area_per_robot}"
+                f"{where}min_start_spacing {self.min_start_spacing} is too large for "
+                f"start_area_per_robot {self.start_area_per_robot}"
             )
-        if not math.isfinite(self.goal_offset):
-            raise ValueError(f"scenario {self.name!r}: goal_offset must be finite")
+        put(self, "goal_offset", as_float(where + "goal_offset", self.goal_offset))
+        if self.bounds is not None:
+            put(self, "bounds", _as_box(where + "bounds", self.bounds))
 
     @property
     def goal(self) -> np.ndarray:
@@ -90,6 +89,46 @@ class Scenario:
         half = 0.5 * math.sqrt(n_robots * self.start_area_per_robot)
         cx, cy = self.start_center
         return (cx - half, cx + half, cy - half, cy + half)
+
+    def extent(self, n_robots: int) -> float:
+        """The largest |coordinate| of the task with ``n_robots``: over the obstacles (at
+        both ends of their patrols), the start box, the goal line's offset and ``bounds``."""
+        values = [abs(v) for v in self.start_box(n_robots)]
+        values.append(abs(self.goal_offset))
+        if self.bounds is not None:
+            values += [abs(v) for v in self.bounds]
+        for ob in self.obstacles:
+            ends = [(0.0, 0.0)] if ob.motion is None else [ob.motion.start, ob.motion.end]
+            for end in ends:
+                values.append(float(np.max(np.abs(ob.vertices + np.asarray(end)))))
+        return max(values)
+
+    def scaled(self, factor: float) -> Scenario:
+        """The same task with every length multiplied by ``factor`` > 0: obstacles and their
+        patrols (speed included), start centre and spacing, start area (by factor²), goal
+        offset and bounds. ``get_scenario(name, d_u)`` equals
+        ``get_scenario(name).scaled(d_u)``."""
+        s = as_float("factor", factor, gt=0)
+        obstacles = []
+        for ob in self.obstacles:
+            motion = None
+            if ob.motion is not None:
+                m = ob.motion
+                start, end = (m.start[0] * s, m.start[1] * s), (m.end[0] * s, m.end[1] * s)
+                motion = Patrol(start, end, m.speed * s)
+            obstacles.append(Obstacle(ob.vertices * s, motion))
+        cx, cy = self.start_center
+        return Scenario(
+            name=self.name,
+            obstacles=tuple(obstacles),
+            start_center=(cx * s, cy * s),
+            start_area_per_robot=self.start_area_per_robot * s * s,
+            goal_dir=self.goal_dir,
+            goal_offset=self.goal_offset * s,
+            bounds=None if self.bounds is None else _box_times(self.bounds, s),
+            min_start_spacing=self.min_start_spacing * s,
+            description=self.description,
+        )
 
     def transformed(self, angle: float = 0.0, offset: Sequence[float] = (0.0, 0.0)) -> Scenario:
         """The same task rotated by ``angle`` (radians, about the origin) and then translated.
@@ -168,8 +207,24 @@ class Scenario:
         )
 
 
-def _rect(x0: float, x1: float, y0: float, y1: float, s: float = 1.0) -> Obstacle:
-    return Obstacle(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]) * s)
+def _as_box(name: str, value: object) -> Box:
+    """``value`` as (xmin, xmax, ymin, ymax), finite, with xmin < xmax and ymin < ymax."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        arr = np.zeros(0)
+    if arr.shape != (4,) or arr.dtype.kind not in "iuf" or not np.all(np.isfinite(arr)):
+        raise ValueError(
+            f"{name} must be four finite numbers (xmin, xmax, ymin, ymax), got {value!r}"
+        )
+    x0, x1, y0, y1 = (float(v) for v in arr)
+    if not (x0 < x1 and y0 < y1):
+        raise ValueError(f"{name} must have xmin < xmax and ymin < ymax, got {value!r}")
+    return (x0, x1, y0, y1)
+
+
+def _box_times(box: Box, s: float) -> Box:
+    return (box[0] * s, box[1] * s, box[2] * s, box[3] * s)
 
 
 def _poly(points: Sequence[tuple[float, float]], s: float = 1.0) -> Obstacle:
@@ -201,8 +256,8 @@ def fig7(d_u: float = 1.0) -> Scenario:
     s = d_u
     obstacles = (
         _poly([(-4, 10), (-2.5, 8.5), (2.5, 8.5), (4, 10), (4, 13), (-4, 13)], s),  # centre
-        _rect(-15, -9, 8, 15, s),  # left wall
-        _rect(9, 15, 8, 15, s),  # right wall
+        Obstacle.rectangle(-15 * s, -9 * s, 8 * s, 15 * s),  # left wall
+        Obstacle.rectangle(9 * s, 15 * s, 8 * s, 15 * s),  # right wall
         _poly([(-9, 19), (-7, 18), (-5, 19.5), (-6, 22), (-8.5, 22)], s),  # second row, left
         _poly([(9, 19), (7, 18), (5, 19.5), (6, 22), (8.5, 22)], s),  # second row, right
     )
@@ -242,7 +297,10 @@ def corridor(d_u: float = 1.0) -> Scenario:
     s = d_u
     return Scenario(
         name="corridor",
-        obstacles=(_rect(-20, -1.5, 10, 13, s), _rect(1.5, 20, 10, 13, s)),
+        obstacles=(
+            Obstacle.rectangle(-20 * s, -1.5 * s, 10 * s, 13 * s),
+            Obstacle.rectangle(1.5 * s, 20 * s, 10 * s, 13 * s),
+        ),
         start_center=(0.0, -4.0 * s),
         goal_offset=24.0 * s,
         start_area_per_robot=d_u**2,
@@ -265,8 +323,11 @@ def get_scenario(scenario: str | Scenario, d_u: float = 1.0) -> Scenario:
     if isinstance(scenario, Scenario):
         return scenario
     if isinstance(scenario, str) and scenario in SCENARIOS:
-        return SCENARIOS[scenario](d_u)
-    raise ValueError(f"scenario must be a Scenario or one of {sorted(SCENARIOS)}, got {scenario!r}")
+        return SCENARIOS[scenario](as_float("d_u", d_u, gt=0))
+    hint = did_you_mean(scenario, SCENARIOS) if isinstance(scenario, str) else ""
+    raise ValueError(
+        f"scenario must be a Scenario or one of {sorted(SCENARIOS)}, got {scenario!r}{hint}"
+    )
 
 
 def sample_start_positions(
