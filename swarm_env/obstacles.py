@@ -30,6 +30,8 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 
+from swarm_env.checks import as_float, as_pair
+
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.intp]
@@ -55,17 +57,6 @@ _DENSE_STACK = 32768
 # ------------------------------------------------------------------------------------------
 # Obstacle model
 # ------------------------------------------------------------------------------------------
-def _as_pair(name: str, value: Any) -> tuple[float, float]:
-    """Validate a 2-vector of finite numbers and return it as a tuple of floats."""
-    try:
-        pair = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ValueError(f"Patrol.{name} must be two finite numbers, got {value!r}") from None
-    if len(pair) != 2 or not all(math.isfinite(v) for v in pair):
-        raise ValueError(f"Patrol.{name} must be two finite numbers, got {value!r}")
-    return (pair[0], pair[1])
-
-
 @dataclass(frozen=True)
 class Patrol:
     """Back-and-forth motion of a moving obstacle: its offset goes from `start` to `end`
@@ -82,30 +73,18 @@ class Patrol:
     speed: float
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "start", _as_pair("start", self.start))
-        object.__setattr__(self, "end", _as_pair("end", self.end))
-        speed = self.speed
-        if (
-            isinstance(speed, bool)
-            or not isinstance(speed, (int, float, np.floating, np.integer))
-            or not math.isfinite(speed)
-            or speed <= 0
-        ):
-            raise ValueError(f"Patrol.speed must be a finite number > 0, got {speed!r}")
-        object.__setattr__(self, "speed", float(speed))
+        object.__setattr__(self, "start", as_pair("Patrol.start", self.start))
+        object.__setattr__(self, "end", as_pair("Patrol.end", self.end))
+        object.__setattr__(self, "speed", as_float("Patrol.speed", self.speed, gt=0))
 
     @property
     def length(self) -> float:
         """Distance from `start` to `end`."""
         return math.hypot(self.end[0] - self.start[0], self.end[1] - self.start[1])
 
-    @property
-    def period(self) -> float:
-        """Steps for one full back-and-forth cycle (0 if `start` == `end`)."""
-        return 2.0 * self.length / self.speed
-
     def offset(self, t: int | float) -> FloatArray:
-        """The (2,) offset at step `t`; ``offset(0) == start``, ``offset(period/2) == end``."""
+        """The (2,) offset at step `t`; ``offset(0) == start`` and ``end`` is reached after
+        ``length / speed`` steps."""
         start = np.array(self.start, dtype=np.float64)
         length = self.length
         if length == 0.0:
@@ -127,9 +106,14 @@ def _signed_area(vertices: FloatArray) -> float:
 def _validate_polygon(vertices: Any) -> FloatArray:
     """Check a vertex ring and return it as a read-only, counter-clockwise (M, 2) array."""
     try:
-        ring = np.array(vertices, dtype=np.float64)
+        raw = np.asarray(vertices)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"Obstacle vertices must be an (M, 2) array of numbers: {exc}") from None
+    # Real numbers only: bools are no coordinates, and complex values would lose their
+    # imaginary part in the conversion.
+    if raw.dtype.kind not in "iuf":
+        raise ValueError(f"Obstacle vertices must be real numbers, got dtype {raw.dtype}")
+    ring = np.array(raw, dtype=np.float64)
     if ring.ndim != 2 or ring.shape[1] != 2:
         raise ValueError(f"Obstacle vertices must have shape (M, 2), got shape {ring.shape}")
     if not np.all(np.isfinite(ring)):
@@ -195,37 +179,10 @@ class Obstacle:
             motion,
         )
 
-    @classmethod
-    def regular_polygon(
-        cls,
-        center: tuple[float, float],
-        radius: float,
-        n_sides: int,
-        rotation: float = 0.0,
-        motion: Patrol | None = None,
-    ) -> Obstacle:
-        """A regular polygon of `n_sides` with circumradius `radius`, first vertex at angle
-        `rotation` (radians) from the x axis."""
-        angles = rotation + 2.0 * np.pi * np.arange(n_sides) / n_sides
-        ring = np.asarray(center, dtype=np.float64) + radius * np.column_stack(
-            (np.cos(angles), np.sin(angles))
-        )
-        return cls(ring, motion)
-
     @property
     def moving(self) -> bool:
         """True if the obstacle has a motion."""
         return self.motion is not None
-
-    def vertices_at(self, t: int | float) -> FloatArray:
-        """(M, 2) vertices at step `t` (a new, writable array)."""
-        if self.motion is None:
-            return self.vertices.copy()
-        return self.vertices + self.motion.offset(t)
-
-    def to_shapely(self, t: int | float = 0) -> shapely.Polygon:
-        """The obstacle at step `t` as a shapely Polygon (for rendering and reference checks)."""
-        return shapely.Polygon(self.vertices_at(t))
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Obstacle):
@@ -257,8 +214,8 @@ def _segment_min_rows(values: FloatArray, sorted_ids: IntArray) -> tuple[IntArra
 
     Returns the first row index of each run and the (G, L) minima. Most robots meet only one
     or two edges, and ``np.minimum.reduceat(axis=0)`` pays a per-run cost that dominates at
-    large N; folding the k-th row of every run in at once is ~2x faster there. With few runs
-    or long runs, reduceat is used.
+    large N; folding in the k-th row of every run at once costs a few calls per rank
+    instead. With few runs or long runs, reduceat is used.
     """
     starts = _group_starts(sorted_ids)
     sizes = np.diff(np.append(starts, len(sorted_ids)))
@@ -389,36 +346,16 @@ class ObstacleField:
         self._ray_key: tuple[tuple[int, ...], bytes] | None = None
         self._ray_denom: FloatArray = np.zeros((0, 0))
         self._moving: tuple[int, ...] = tuple(k for k, o in enumerate(self._obstacles) if o.moving)
-        self._t: int | float = 0
         self.update(0)
 
     # ---- state -----------------------------------------------------------------------------
-    @property
-    def obstacles(self) -> tuple[Obstacle, ...]:
-        """The obstacles, in the order given."""
-        return self._obstacles
-
-    @property
-    def t(self) -> int | float:
-        """The step the field was last updated to."""
-        return self._t
-
     @property
     def has_moving(self) -> bool:
         """Whether any obstacle moves (else ``update`` never changes the field)."""
         return bool(self._moving)
 
-    @property
-    def n_edges(self) -> int:
-        """Total number of polygon edges."""
-        return len(self._a)
-
-    def __len__(self) -> int:
-        return len(self._obstacles)
-
     def update(self, t: int | float) -> None:
         """Move the moving obstacles to step `t` (static edges are left untouched)."""
-        self._t = t
         for k in self._moving:
             motion = self._obstacles[k].motion
             assert motion is not None  # _moving lists only obstacles with a motion
@@ -440,21 +377,6 @@ class ObstacleField:
             for s, n in zip(self._edge_start.tolist(), self._n_edges.tolist(), strict=True)
         ]
 
-    def edges(self) -> tuple[FloatArray, FloatArray, IntArray]:
-        """Current edges as copies: start points (E, 2), end points (E, 2), obstacle index (E,)."""
-        return self._a.copy(), self._b.copy(), self._owner.copy()
-
-    def bounds(self) -> tuple[float, float, float, float] | None:
-        """(xmin, xmax, ymin, ymax) of the current obstacles, or None if there are none."""
-        if not self._obstacles:
-            return None
-        return (
-            float(self._lo[:, 0].min()),
-            float(self._hi[:, 0].max()),
-            float(self._lo[:, 1].min()),
-            float(self._hi[:, 1].max()),
-        )
-
     # ---- culling helpers -------------------------------------------------------------------
     def _grown_boxes(self, pad: float) -> tuple[FloatArray, FloatArray]:
         """Lower and upper corners of the obstacle boxes grown by `pad`, each (2, P, 1):
@@ -463,7 +385,7 @@ class ObstacleField:
         Each query grows the boxes by its own fixed pad (lidar by the sensing range,
         cut_motion by _BOUNDARY_EPS, contains and push_out by 0), so the grown boxes are
         computed once per pad and obstacle position (``update`` drops them when obstacles
-        move) instead of on every call, where they were a large part of the cost at 10 robots.
+        move) instead of on every call, where they would dominate the cost of a query at 10 robots.
         """
         grown = self._grown.get(pad)
         if grown is None:
@@ -482,8 +404,7 @@ class ObstacleField:
 
         Both axes are compared in one call on (2, P, N) arrays (fewer calls matter at 10
         robots), on contiguous (2, N) copies of the coordinates so that numpy's inner loop
-        runs over contiguous robots, not over the few obstacles or a strided column (3-4x
-        faster at 1,000-10,000 robots)."""
+        runs over contiguous robots, not over the few obstacles or a strided column."""
         grown_lo, grown_hi = self._grown_boxes(pad)
         lo_t = np.ascontiguousarray(lo.T)
         hi_t = lo_t if hi is lo else np.ascontiguousarray(hi.T)
@@ -680,7 +601,7 @@ class ObstacleField:
     def cut_motion(
         self, start: ArrayLike, end: ArrayLike, margin: float
     ) -> tuple[FloatArray, BoolArray]:
-        """Stop moves that would enter an obstacle (DESIGN.md: a robot never enters one).
+        """Stop moves that would enter an obstacle (a robot never enters one).
 
         Each robot moves on the segment start -> end. If the segment enters an obstacle
         (crosses an edge from outside to inside), the robot stops `margin` before the first
@@ -817,37 +738,3 @@ class ObstacleField:
             if valid[best].all():
                 break
         return pts, pushed
-
-    def clearance(self, points: ArrayLike) -> FloatArray:
-        """(N,) distance from each point to the nearest obstacle boundary; 0 inside an
-        obstacle, inf if there are no obstacles.
-
-        Culling: the distance to any vertex of an obstacle bounds the answer from above, so
-        only obstacles whose box is no farther than that bound are examined.
-        """
-        pts = np.asarray(points, dtype=np.float64)
-        out = np.full(len(pts), np.inf)
-        if not self._obstacles or len(pts) == 0:
-            return out
-        px, py = pts[:, 0:1], pts[:, 1:2]
-        box_dx = np.maximum(np.maximum(self._lo[:, 0] - px, px - self._hi[:, 0]), 0.0)
-        box_dy = np.maximum(np.maximum(self._lo[:, 1] - py, py - self._hi[:, 1]), 0.0)
-        box_dist = np.hypot(box_dx, box_dy)  # (N, P) lower bounds
-        first_vertex = self._a[self._edge_start]
-        upper = np.hypot(px - first_vertex[:, 0], py - first_vertex[:, 1]).min(axis=1)
-        candidate = box_dist <= upper[:, None] * (1.0 + 1e-12) + 1e-12
-        item, obstacle = np.nonzero(candidate)
-        item = item.astype(np.intp, copy=False)
-        obstacle = obstacle.astype(np.intp, copy=False)
-        pair, edge = self._expand(obstacle)
-        row_point = item[pair]
-        d2, _, _ = self._segment_nearest(pts[row_point], edge)
-        starts = _group_starts(row_point)
-        out[row_point[starts]] = np.sqrt(np.minimum.reduceat(d2, starts))
-        # Inside an obstacle the clearance is 0; only points within its box can be inside.
-        in_box = box_dist[item, obstacle] == 0.0
-        if in_box.any():
-            rows = in_box[pair]
-            odd = self._parity(pts[row_point[rows]], pair[rows], edge[rows])
-            out[item[in_box][odd]] = 0.0
-        return out

@@ -27,13 +27,21 @@ def star(center: tuple[float, float], r_out: float, r_in: float, n: int = 5) -> 
     return Obstacle(ring)
 
 
+def regular_polygon(
+    center: tuple[float, float], radius: float, n: int, rotation: float
+) -> Obstacle:
+    """A regular n-gon of circumradius ``radius``, first vertex at angle ``rotation``."""
+    angles = rotation + 2.0 * np.pi * np.arange(n) / n
+    return Obstacle(np.asarray(center) + radius * np.column_stack((np.cos(angles), np.sin(angles))))
+
+
 def mixed_obstacles() -> list[Obstacle]:
     """Convex and concave polygons spread over [-6, 6]^2."""
     return [
         Obstacle.rectangle(-5.0, -3.0, -5.0, -2.0),
         Obstacle(L_SHAPE.vertices + np.array([2.0, -5.0])),
         star((0.0, 3.0), 2.0, 0.8),
-        Obstacle.regular_polygon((-4.0, 3.0), 1.2, 7, rotation=0.2),
+        regular_polygon((-4.0, 3.0), 1.2, 7, rotation=0.2),
         Obstacle(np.array([[3.0, 1.0], [5.5, 2.0], [4.0, 2.2], [5.0, 4.5], [3.2, 3.0]])),
     ]
 
@@ -49,8 +57,8 @@ def ray_directions(n_rays: int) -> np.ndarray:
 
 # ---- Patrol ------------------------------------------------------------------------------
 def test_patrol_offsets_follow_a_triangle_wave() -> None:
-    patrol = Patrol(start=(1.0, 0.0), end=(1.0, 4.0), speed=0.5)
-    assert patrol.period == pytest.approx(16.0)
+    patrol = Patrol(start=(1.0, 0.0), end=(1.0, 4.0), speed=0.5)  # period 16 steps
+    assert patrol.length == pytest.approx(4.0)
     np.testing.assert_allclose(patrol.offset(0), [1.0, 0.0])
     np.testing.assert_allclose(patrol.offset(4), [1.0, 2.0])  # quarter period: midway out
     np.testing.assert_allclose(patrol.offset(8), [1.0, 4.0])  # half period: at the end
@@ -119,7 +127,7 @@ def test_motion_must_be_a_patrol() -> None:
         Obstacle(SQUARE.vertices, motion=(1.0, 2.0))  # type: ignore[arg-type]
 
 
-def test_obstacle_equality_hash_and_vertices_at() -> None:
+def test_obstacle_equality_hash_and_moving_vertices() -> None:
     patrol = Patrol((0.0, 0.0), (2.0, 0.0), 0.5)
     moving = Obstacle(SQUARE.vertices, patrol)
     assert Obstacle.rectangle(2.0, 3.0, -0.5, 0.5) == SQUARE
@@ -128,8 +136,10 @@ def test_obstacle_equality_hash_and_vertices_at() -> None:
     assert moving.moving
     assert not SQUARE.moving
     assert len({SQUARE, Obstacle.rectangle(2.0, 3.0, -0.5, 0.5), moving}) == 2
-    np.testing.assert_allclose(moving.vertices_at(4), SQUARE.vertices + np.array([2.0, 0.0]))
-    np.testing.assert_allclose(SQUARE.vertices_at(99), SQUARE.vertices)
+    field = ObstacleField([moving, SQUARE])
+    field.update(4)
+    np.testing.assert_allclose(field.polygons[0], SQUARE.vertices + np.array([2.0, 0.0]))
+    np.testing.assert_array_equal(field.polygons[1], SQUARE.vertices)
 
 
 def test_obstacle_pickle_and_deepcopy_round_trip() -> None:
@@ -138,7 +148,8 @@ def test_obstacle_pickle_and_deepcopy_round_trip() -> None:
         assert clone == moving
         assert clone is not moving
         assert not clone.vertices.flags.writeable
-        np.testing.assert_array_equal(clone.vertices_at(7), moving.vertices_at(7))
+        np.testing.assert_array_equal(clone.vertices, moving.vertices)
+        assert clone.motion == moving.motion
 
 
 # ---- contains ----------------------------------------------------------------------------
@@ -402,9 +413,9 @@ def test_push_out_at_a_reflex_corner_and_a_narrow_gap() -> None:
     notched = Obstacle(np.array([[3.0, 1.0], [5.5, 2.0], [4.0, 2.2], [5.0, 4.5], [3.2, 3.0]]))
     point = np.array([[3.62, 2.29]])
     new, pushed = ObstacleField([notched]).push_out(point, 0.01)
-    boundary = notched.to_shapely().boundary
+    boundary = shapely.Polygon(notched.vertices).boundary
     assert pushed.all()
-    assert not shapely.contains_xy(notched.to_shapely(), new[:, 0], new[:, 1]).any()
+    assert not shapely.contains_xy(shapely.Polygon(notched.vertices), new[:, 0], new[:, 1]).any()
     assert shapely.distance(boundary, shapely.points(new))[0] == pytest.approx(0.01)
     depth = shapely.distance(boundary, shapely.points(point))[0]
     assert np.linalg.norm(new - point) < depth + 2 * 0.01
@@ -444,20 +455,7 @@ def test_push_out_random_points_all_leave_the_obstacles() -> None:
     assert np.all(travelled <= depth + 3.0 * margin)
 
 
-# ---- clearance, bounds, empty field, moving obstacles -----------------------------------
-def test_clearance_known_values_and_shapely_reference() -> None:
-    field = ObstacleField([SQUARE])
-    np.testing.assert_allclose(
-        field.clearance([[0.0, 0.0], [2.5, 0.0], [3.0, 1.5], [2.5, 3.0]]), [2.0, 0.0, 1.0, 2.5]
-    )
-    rng = np.random.default_rng(5)
-    mixed = ObstacleField(mixed_obstacles())
-    region = union(mixed)
-    points = rng.uniform(-12.0, 12.0, (2000, 2))
-    expected = shapely.distance(region, shapely.points(points))  # 0 inside, as specified
-    np.testing.assert_allclose(mixed.clearance(points), expected, atol=1e-9)
-
-
+# ---- empty field, moving obstacles -----------------------------------------------------
 def test_empty_field_answers_as_if_there_were_no_obstacles() -> None:
     field = ObstacleField([])
     points = np.array([[0.0, 0.0], [1.0, 2.0]])
@@ -469,8 +467,6 @@ def test_empty_field_answers_as_if_there_were_no_obstacles() -> None:
     new, pushed = field.push_out(points, 0.01)
     np.testing.assert_array_equal(new, points)
     assert not pushed.any()
-    assert np.all(np.isinf(field.clearance(points)))
-    assert field.bounds() is None
     assert field.polygons == []
     field.update(10)
     # No robots at all must work too.
@@ -485,13 +481,10 @@ def test_moving_obstacle_update_moves_only_its_edges() -> None:
     up = np.array([[[0.0, 1.0]]])
     origin = np.array([[0.0, 0.0]])
     assert field.lidar(origin, up, 10.0)[0, 0] == pytest.approx(2.0)
-    assert field.bounds() == pytest.approx((-0.5, 6.0, 0.0, 3.0))
     field.update(4)  # offset (0, 2)
-    assert field.t == 4
     assert field.lidar(origin, up, 10.0)[0, 0] == pytest.approx(4.0)
     np.testing.assert_allclose(field.polygons[0], moving.vertices + np.array([0.0, 2.0]))
     np.testing.assert_allclose(field.polygons[1], static.vertices)
-    assert field.bounds() == pytest.approx((-0.5, 6.0, 0.0, 5.0))
     # A robot the obstacle ran over is inside and gets pushed out.
     assert field.contains([[0.0, 4.5]]).all()
     new, pushed = field.push_out([[0.0, 4.1]], 0.01)
@@ -514,7 +507,7 @@ def test_obstacle_field_pickle_and_deepcopy_round_trip() -> None:
     origins = np.array([[-1.0, 0.5], [1.5, 1.5], [4.0, 0.0]])
     dirs = ray_directions(16)
     for clone in (pickle.loads(pickle.dumps(field)), copy.deepcopy(field)):
-        assert clone.t == 3
+        np.testing.assert_array_equal(clone.polygons[0], field.polygons[0])
         np.testing.assert_array_equal(
             clone.lidar(origins, dirs, 3.5), field.lidar(origins, dirs, 3.5)
         )
@@ -539,3 +532,35 @@ def test_negative_margins_and_ranges_raise() -> None:
         field.push_out([[0.0, 0.0]], float("nan"))
     with pytest.raises(ValueError, match="max_range"):
         field.lidar([[0.0, 0.0]], [[1.0, 0.0]], -1.0)
+
+
+# ---- inputs: NumPy scalars accepted, non-real values refused -----------------------------
+def test_patrol_accepts_numpy_scalars_and_stores_python_floats() -> None:
+    patrol = Patrol(
+        np.array([np.float32(1.0), 0]), (np.int64(2), np.float64(0.5)), np.float32(0.25)
+    )
+    assert patrol == Patrol((1.0, 0.0), (2.0, 0.5), 0.25)
+    assert type(patrol.speed) is float and all(type(v) is float for v in patrol.end)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"start": (1 + 2j, 0.0)}, "Patrol.start"),
+        ({"start": (True, False)}, "Patrol.start"),
+        ({"end": (0.0, float("inf"))}, "Patrol.end"),
+        ({"speed": True}, "Patrol.speed"),
+        ({"speed": np.float64("nan")}, "Patrol.speed"),
+    ],
+)
+def test_patrol_refuses_non_real_values(kwargs: dict, name: str) -> None:
+    args = {"start": (0.0, 0.0), "end": (1.0, 0.0), "speed": 0.1, **kwargs}
+    with pytest.raises(ValueError, match=name):
+        Patrol(**args)
+
+
+@pytest.mark.parametrize("dtype", [complex, bool])
+def test_obstacle_vertices_must_be_real_numbers(dtype: type) -> None:
+    ring = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=dtype)
+    with pytest.raises(ValueError, match="real numbers"):
+        Obstacle(ring)
