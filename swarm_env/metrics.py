@@ -12,6 +12,8 @@ Conventions used throughout:
   hand (e.g. at ``(1 + δ)·d_u``) counts whatever the rounding.
 - Neighbour queries use ``scipy.spatial.cKDTree``; nothing builds an ``N×N`` dense matrix,
   so every function handles N = 1 .. 10,000 robots.
+- Coordinates and lengths must lie within ±1e150, so that squared distances stay finite;
+  larger inputs raise ``ValueError``.
 - NaN means "undefined for this state" (e.g. no robot has two robots within SB); ``inf``
   means "no such pair or obstacle" (e.g. ``min_pair_distance`` of one robot).
 
@@ -34,6 +36,9 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 SecondNeighbor = Literal["nearest", "shortest_path"]
 
+# Coordinates and lengths up to this: differences of two of them, squared and summed, stay
+# finite in float64 (1e308).
+_MAX_LENGTH = 1e150
 # Relative float slack on inclusive boundaries (see the module docstring).
 _REL_SLACK = 1e-9
 # A robot whose displacement is at most this (world units) "did not move" (order_parameter).
@@ -64,19 +69,30 @@ __all__ = [
 
 # ---- helpers --------------------------------------------------------------------------------
 def _as_positions(positions: ArrayLike, name: str = "positions") -> FloatArray:
-    """Validate and convert to a float64 ``(N, 2)`` array (N may be 0)."""
-    arr = np.asarray(positions, dtype=np.float64)
+    """Validate and convert to a float64 ``(N, 2)`` array (N may be 0) of real numbers."""
+    try:
+        raw = np.asarray(positions)
+    except ValueError:  # ragged
+        raise ValueError(f"{name} must be an (N, 2) array of numbers") from None
+    # Real numbers only: complex values would lose their imaginary part in the conversion.
+    if raw.size and raw.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be real numbers, got dtype {raw.dtype}")
+    arr = np.asarray(raw, dtype=np.float64)
     if arr.ndim != 2 or arr.shape[1] != 2:
         raise ValueError(f"{name} must have shape (N, 2), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite")
+    if not np.all(np.abs(arr) <= _MAX_LENGTH):  # False for NaN too
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} must be finite")
+        raise ValueError(f"{name} must lie within ±{_MAX_LENGTH:g} (squared distances overflow)")
     return arr
 
 
 def _positive(value: float, name: str) -> float:
     v = float(value)
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    if not (math.isfinite(v) and 0 < v <= _MAX_LENGTH):
+        raise ValueError(
+            f"{name} must be a finite number > 0 and <= {_MAX_LENGTH:g}, got {value!r}"
+        )
     return v
 
 
@@ -541,9 +557,9 @@ def arrival_fraction(positions: ArrayLike, goal_dir: ArrayLike, goal_offset: flo
 # ---- obstacles --------------------------------------------------------------------------------
 def _polygon_edges(polygon: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """Edge start and end points of a closed polygon given by its (M, 2) vertices."""
-    v = np.asarray(polygon, dtype=np.float64)
-    if v.ndim != 2 or v.shape[1] != 2 or len(v) < 1 or not np.all(np.isfinite(v)):
-        raise ValueError(f"each polygon must be a finite (M, 2) array, got shape {v.shape}")
+    v = _as_positions(polygon, "each polygon")
+    if len(v) < 1:
+        raise ValueError("each polygon must have at least one vertex")
     if len(v) > 1 and np.array_equal(v[0], v[-1]):
         v = v[:-1]  # explicitly closed ring: drop the repeated vertex
     return v, np.roll(v, -1, axis=0)
