@@ -13,7 +13,6 @@ This module imports neither torch nor SB3, so a config can be checked without th
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import json
 import math
 import tomllib
@@ -22,7 +21,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from swarm_env.params import FlockingParams
+import numpy as np
+
+from swarm_env.checks import as_choice, as_float, as_int, check_known, fail, is_int
+from swarm_env.params import MEMORY_LIMIT_ENV, FlockingParams, memory_limit
 
 # Training defaults for the env, smaller than the paper's 100 robots and 1000 cycles so a
 # run sees many episodes; the config's [env] table is merged over them.
@@ -37,23 +39,19 @@ class ConfigError(ValueError):
     """A configuration mistake; the message names the key and what is allowed."""
 
 
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
+def _int(key: str, value: object, low: int, hint: str = "") -> int:
+    return as_int(key, value, ge=low, error=ConfigError, hint=hint)
 
 
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _check(ok: bool, key: str, allowed: str, value: Any) -> None:
-    if not ok:
-        raise ConfigError(f"{key} must be {allowed}, got {value!r} ({type(value).__name__})")
-
-
-def _unknown(key: str, allowed: Sequence[str]) -> str:
-    close = difflib.get_close_matches(key, allowed, n=1)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return f"unknown key {key!r}{hint}; allowed: {sorted(allowed)}"
+def _float(
+    key: str,
+    value: object,
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    le: float | None = None,
+) -> float:
+    return as_float(key, value, gt=gt, ge=ge, le=le, error=ConfigError)
 
 
 @dataclass(frozen=True)
@@ -95,40 +93,27 @@ class PPOConfig:
     log_std_init: float = 0.0
 
     def __post_init__(self) -> None:
-        def number(name: str, ok: Any, allowed: str) -> None:
-            v = getattr(self, name)
-            _check(_is_number(v) and ok(v), f"ppo.{name}", allowed, v)
-            object.__setattr__(self, name, float(v))
-
-        def integer(name: str, low: int) -> None:
-            v = getattr(self, name)
-            _check(_is_int(v) and v >= low, f"ppo.{name}", f"an int >= {low}", v)
-
-        number("learning_rate", lambda v: v > 0, "a number > 0")
-        integer("n_steps", 1)
-        integer("batch_size", 2)
-        integer("n_epochs", 1)
-        number("gamma", lambda v: 0 < v <= 1, "a number in (0, 1]")
-        number("gae_lambda", lambda v: 0 <= v <= 1, "a number in [0, 1]")
-        number("clip_range", lambda v: v > 0, "a number > 0")
-        number("ent_coef", lambda v: v >= 0, "a number >= 0")
-        number("vf_coef", lambda v: v >= 0, "a number >= 0")
-        number("max_grad_norm", lambda v: v > 0, "a number > 0")
-        number("target_kl", lambda v: v >= 0, "a number >= 0 (0: no early stop)")
-        number("log_std_init", lambda v: True, "a finite number")
+        put = object.__setattr__
+        put(self, "learning_rate", _float("ppo.learning_rate", self.learning_rate, gt=0))
+        put(self, "n_steps", _int("ppo.n_steps", self.n_steps, 1))
+        put(self, "batch_size", _int("ppo.batch_size", self.batch_size, 2))
+        put(self, "n_epochs", _int("ppo.n_epochs", self.n_epochs, 1))
+        put(self, "gamma", _float("ppo.gamma", self.gamma, gt=0, le=1))
+        put(self, "gae_lambda", _float("ppo.gae_lambda", self.gae_lambda, ge=0, le=1))
+        put(self, "clip_range", _float("ppo.clip_range", self.clip_range, gt=0))
+        put(self, "ent_coef", _float("ppo.ent_coef", self.ent_coef, ge=0))
+        put(self, "vf_coef", _float("ppo.vf_coef", self.vf_coef, ge=0))
+        put(self, "max_grad_norm", _float("ppo.max_grad_norm", self.max_grad_norm, gt=0))
+        put(self, "target_kl", _float("ppo.target_kl", self.target_kl, ge=0))
+        put(self, "log_std_init", _float("ppo.log_std_init", self.log_std_init))
         arch = self.net_arch
-        _check(
-            isinstance(arch, (list, tuple)) and all(_is_int(h) and h >= 1 for h in arch),
-            "ppo.net_arch",
-            "a list of ints >= 1 (e.g. [64, 64])",
-            arch,
-        )
-        object.__setattr__(self, "net_arch", tuple(arch))
-        _check(
-            self.activation_fn in ACTIVATION_FNS,
-            "ppo.activation_fn",
-            f"one of {ACTIVATION_FNS}",
-            self.activation_fn,
+        if not isinstance(arch, (list, tuple)) or not all(is_int(h) and h >= 1 for h in arch):
+            fail("ppo.net_arch", "a list of ints >= 1 (e.g. [64, 64])", arch, ConfigError)
+        put(self, "net_arch", tuple(int(h) for h in arch))
+        put(
+            self,
+            "activation_fn",
+            as_choice("ppo.activation_fn", self.activation_fn, ACTIVATION_FNS, ConfigError),
         )
 
 
@@ -167,64 +152,52 @@ class TrainConfig:
     verbose: int = 0
 
     def __post_init__(self) -> None:
-        _check(
-            _is_int(self.n_worlds) and self.n_worlds >= 1, "n_worlds", "an int >= 1", self.n_worlds
-        )
-        _check(_is_int(self.seed) and self.seed >= 0, "seed", "an int >= 0", self.seed)
-        _check(
-            _is_int(self.total_timesteps) and self.total_timesteps >= 1,
-            "total_timesteps",
-            "an int >= 1",
-            self.total_timesteps,
-        )
-        _check(
-            _is_int(self.checkpoint_every) and self.checkpoint_every >= 0,
+        put = object.__setattr__
+        put(self, "n_worlds", _int("n_worlds", self.n_worlds, 1))
+        put(self, "seed", _int("seed", self.seed, 0))
+        put(self, "total_timesteps", _int("total_timesteps", self.total_timesteps, 1))
+        put(
+            self,
             "checkpoint_every",
-            "an int >= 0 (0: no checkpoints)",
-            self.checkpoint_every,
+            _int("checkpoint_every", self.checkpoint_every, 0, "0: no checkpoints"),
         )
-        _check(
-            isinstance(self.output_dir, str) and self.output_dir != "",
-            "output_dir",
-            "a non-empty string",
-            self.output_dir,
-        )
-        _check(
-            isinstance(self.run_name, str) and "/" not in self.run_name and self.run_name != "..",
-            "run_name",
-            "a string without '/' ('' = automatic)",
-            self.run_name,
-        )
-        _check(
-            _is_int(self.torch_threads) and self.torch_threads >= 1,
-            "torch_threads",
-            "an int >= 1",
-            self.torch_threads,
-        )
-        _check(
-            isinstance(self.progress_bar, bool), "progress_bar", "true or false", self.progress_bar
-        )
-        _check(
-            _is_int(self.log_interval) and self.log_interval >= 1,
-            "log_interval",
-            "an int >= 1",
-            self.log_interval,
-        )
-        _check(
-            self.verbose in (0, 1, 2) and _is_int(self.verbose),
-            "verbose",
-            "0, 1 or 2",
-            self.verbose,
-        )
+        if not isinstance(self.output_dir, str) or self.output_dir == "":
+            fail("output_dir", "a non-empty string", self.output_dir, ConfigError)
+        if not isinstance(self.run_name, str) or "/" in self.run_name or self.run_name == "..":
+            fail("run_name", "a string without '/' ('' = automatic)", self.run_name, ConfigError)
+        put(self, "torch_threads", _int("torch_threads", self.torch_threads, 1))
+        if not isinstance(self.progress_bar, (bool, np.bool_)):
+            fail("progress_bar", "true or false", self.progress_bar, ConfigError)
+        put(self, "progress_bar", bool(self.progress_bar))
+        put(self, "log_interval", _int("log_interval", self.log_interval, 1))
+        put(self, "verbose", as_int("verbose", self.verbose, ge=0, le=2, error=ConfigError))
         if not isinstance(self.ppo, PPOConfig):
             raise ConfigError(f"ppo must be a PPOConfig, got {type(self.ppo).__name__}")
-        object.__setattr__(self, "env", _validated_env(self.env))
-        rollout = self.ppo.n_steps * self.n_worlds * self.params.n_robots
+        put(self, "env", _validated_env(self.env))
+        params = self.params
+        rollout = self.ppo.n_steps * self.n_worlds * params.n_robots
         if self.ppo.batch_size > rollout:
             raise ConfigError(
                 f"ppo.batch_size must be <= the rollout size ppo.n_steps * n_worlds * "
                 f"env.n_robots = {rollout}, got {self.ppo.batch_size}"
             )
+        limit = memory_limit()
+        if limit is not None and self.estimated_bytes > limit:
+            raise ConfigError(
+                f"n_worlds={self.n_worlds} worlds of {params.n_robots} robots and a rollout of "
+                f"{rollout} observations would need about {self.estimated_bytes / 1e9:.3g} GB "
+                f"(TrainConfig.estimated_bytes), more than the limit of {limit / 1e9:.3g} GB "
+                f"(physical memory, or {MEMORY_LIMIT_ENV})"
+            )
+
+    @property
+    def estimated_bytes(self) -> int:
+        """About how much memory (bytes) the run's worlds and SB3's rollout buffer need:
+        ``n_worlds`` times ``FlockingParams.estimated_bytes`` plus the buffer's float32
+        observations, actions and six per-sample scalars."""
+        params = self.params
+        samples = self.ppo.n_steps * self.n_worlds * params.n_robots
+        return self.n_worlds * params.estimated_bytes + samples * 4 * (params.obs_dim + 2 + 6)
 
     @property
     def params(self) -> FlockingParams:
@@ -234,7 +207,7 @@ class TrainConfig:
     @property
     def num_envs(self) -> int:
         """SB3 sub-envs: one per robot of every world."""
-        return self.n_worlds * int(self.env["n_robots"])
+        return self.n_worlds * self.params.n_robots
 
     @property
     def default_run_name(self) -> str:
@@ -265,19 +238,13 @@ class TrainConfig:
     def _from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
         if not isinstance(data, Mapping):
             raise ConfigError(f"a config must be a table, got {type(data).__name__}")
-        names = [f.name for f in dataclasses.fields(cls)]
-        for key in data:
-            if key not in names:
-                raise ConfigError(_unknown(key, names))
+        check_known("config", data, [f.name for f in dataclasses.fields(cls)], ConfigError)
         kwargs = dict(data)
         if "ppo" in kwargs:
             ppo = kwargs["ppo"]
             if not isinstance(ppo, Mapping):
                 raise ConfigError(f"ppo must be a table, got {ppo!r}")
-            ppo_names = [f.name for f in dataclasses.fields(PPOConfig)]
-            for key in ppo:
-                if key not in ppo_names:
-                    raise ConfigError(f"[ppo] {_unknown(key, ppo_names)}")
+            check_known("[ppo]", ppo, [f.name for f in dataclasses.fields(PPOConfig)], ConfigError)
             kwargs["ppo"] = PPOConfig(**ppo)
         return cls(**kwargs)
 
@@ -298,10 +265,8 @@ def _validated_env(env: Any) -> dict[str, Any]:
     for key in ENV_FORBIDDEN:
         if key in env:
             raise ConfigError(f"env.{key} cannot be set for training")
-    names = [f.name for f in dataclasses.fields(FlockingParams) if f.name not in ENV_FORBIDDEN]
-    for key in env:
-        if key not in names:
-            raise ConfigError(f"[env] {_unknown(key, names)}")
+    names = [name for name in FlockingParams.names() if name not in ENV_FORBIDDEN]
+    check_known("[env]", env, names, ConfigError)
     if not isinstance(env.get("scenario"), str):
         raise ConfigError(
             f"env.scenario must be a scenario name (a string), got {env.get('scenario')!r}"
@@ -312,9 +277,17 @@ def _validated_env(env: Any) -> dict[str, Any]:
     if weights is not None:
         env["reward_weights"] = dict(weights)
     try:
-        FlockingParams.from_kwargs(**env)
+        params = FlockingParams.from_kwargs(**env)
     except (TypeError, ValueError) as e:
         raise ConfigError(f"[env] {e}") from None
+    # Store what FlockingParams stored (Python ints and floats for NumPy scalars), so the
+    # config writes back to TOML.
+    for key, value in env.items():
+        if key == "reward_weights":
+            resolved = params.reward_weights
+            env[key] = {k: getattr(resolved, k) for k in value}
+        elif key != "scenario":
+            env[key] = getattr(params, key)
     return env
 
 
@@ -354,10 +327,17 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     """A TOML file as a dict, or a ``ConfigError`` naming the file (and line) on failure."""
     p = Path(path)
     try:
-        with p.open("rb") as fh:
-            return tomllib.load(fh)
+        text = p.read_bytes().decode("utf-8")
     except FileNotFoundError:
         raise ConfigError(f"{p}: no such config file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{p}: is a directory, not a config file") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{p}: not a UTF-8 text file ({e.reason} at byte {e.start})") from None
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot read the config file: {e.strerror}") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{p}: not valid TOML: {e}") from None
 
