@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import tracemalloc
+import warnings
 
 import numpy as np
 import pytest
@@ -618,3 +619,25 @@ def test_two_nearest_reading_cannot_score_a_perfect_lattice_zero() -> None:
     nearest = m.triangle_errors(lattice, 3.5, second_neighbor="nearest")
     assert np.nanmean(nearest) > 0.05
     assert m.distance_matrix_error(lattice, 3.5) == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("scale", [1e151, 1e200, 1e300])
+def test_coordinates_too_large_to_square_are_refused_with_one_line(scale: float) -> None:
+    pos = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 0.8]]) * scale
+    with pytest.raises(ValueError, match=r"positions must lie within ±1e\+150"):
+        m.summary(pos)
+    with pytest.raises(ValueError, match=r"d_u must be a finite number > 0 and <= 1e\+150"):
+        m.summary(pos / scale, d_u=scale)
+    # Just inside: finite, no scipy overflow.
+    edge = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 0.8]]) * 1e149
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = m.summary(edge, d_u=1e149)
+    assert math.isfinite(out["distance_matrix_error"]) and out["n_components"] == 1
+
+
+def test_complex_positions_are_refused_not_truncated() -> None:
+    with pytest.raises(ValueError, match="real numbers"):
+        m.summary(np.array([[0.0, 1j], [1.0, 0.0]]))
+    with pytest.raises(ValueError, match="real numbers"):
+        m.obstacle_distances(np.zeros((1, 2)), [np.array([[0, 0], [1, 0], [0, 1j]])])

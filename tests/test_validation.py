@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import tomllib
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -59,6 +62,18 @@ def test_defaults_follow_the_paper_in_units_of_d_u() -> None:
 def test_bad_scenarios_are_refused() -> None:
     with pytest.raises(ValueError, match="goal_dir"):
         Scenario("x", goal_dir=(0.0, 0.0))
+    with pytest.raises(ValueError, match="goal_dir"):
+        Scenario("x", goal_dir=(1j, 1.0))  # complex: would lose its imaginary part
+    with pytest.raises(ValueError, match="start_center"):
+        Scenario("x", start_center=(0.0, float("nan")))
+    with pytest.raises(ValueError, match="start_area_per_robot"):
+        Scenario("x", start_area_per_robot=True)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="goal_offset"):
+        Scenario("x", goal_offset=float("inf"))
+    with pytest.raises(ValueError, match="bounds"):
+        Scenario("x", bounds=(1.0, 0.0, 0.0, 1.0))
+    with pytest.raises(ValueError, match="bounds"):
+        Scenario("x", bounds=(0.0, 1.0, 0.0))  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="obstacles"):
         Scenario("x", obstacles=("square",))  # type: ignore[arg-type]
     with pytest.raises(ValueError):
@@ -141,3 +156,76 @@ def test_explicit_positions_are_used_exactly() -> None:
     p = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 0.8]])
     env.reset(options={"positions": p})
     np.testing.assert_array_equal(env.unwrapped.positions, p)
+
+
+def test_scenario_accepts_numpy_values_and_stores_python_floats() -> None:
+    s = Scenario(
+        "x",
+        start_center=np.array([1, 2], dtype=np.int64),  # type: ignore[arg-type]
+        goal_dir=(np.float32(0.0), np.float32(2.0)),  # type: ignore[arg-type]
+        goal_offset=np.float32(4.0),
+        start_area_per_robot=np.int64(2),
+        min_start_spacing=np.float16(0.5),
+        bounds=np.array([-1.0, 1.0, -2.0, 2.0]),  # type: ignore[arg-type]
+    )
+    assert s == Scenario("x", (), (1.0, 2.0), 2.0, (0.0, 1.0), 4.0, (-1.0, 1.0, -2.0, 2.0), 0.5)
+    assert all(type(v) is float for v in (*s.start_center, *s.goal_dir, s.goal_offset))
+
+
+# ---- the training config ---------------------------------------------------------------
+def test_config_file_that_is_a_directory_or_not_utf8_is_one_line(tmp_path: Path) -> None:
+    from training.config import ConfigError, read_toml
+
+    binary = tmp_path / "model.zip"
+    binary.write_bytes(b"PK\x03\x04\xff\xfe\x00seed = 1\n")
+    for path, what in ((tmp_path, "is a directory"), (binary, "not a UTF-8 text file")):
+        with pytest.raises(ConfigError) as err:
+            read_toml(path)
+        message = str(err.value)
+        assert message.startswith(f"{path}: {what}") and "\n" not in message
+
+
+def test_train_config_accepts_numpy_scalars_and_writes_them_back() -> None:
+    from training.config import PPOConfig, TrainConfig
+
+    cfg = TrainConfig(
+        env={
+            "n_robots": np.int64(5),
+            "d_u": np.float32(1.5),
+            "reward_weights": {"safety": np.float32(2)},
+        },
+        n_worlds=np.int32(2),
+        seed=np.int64(3),
+        total_timesteps=np.int64(1000),
+        checkpoint_every=np.uint32(0),
+        torch_threads=np.int8(1),
+        log_interval=np.int64(2),
+        verbose=np.int64(1),
+        progress_bar=np.bool_(False),
+        ppo=PPOConfig(
+            n_steps=np.int64(64),
+            batch_size=np.int32(64),
+            n_epochs=np.int16(2),
+            learning_rate=np.float32(0.5),
+            gamma=np.float64(0.5),
+            net_arch=(np.int64(32), 32),
+        ),
+    )
+    assert cfg.env["n_robots"] == 5 and type(cfg.env["n_robots"]) is int
+    assert type(cfg.env["reward_weights"]["safety"]) is float
+    assert type(cfg.seed) is int and type(cfg.ppo.gamma) is float and cfg.ppo.net_arch == (32, 32)
+    assert cfg.num_envs == 10
+    assert TrainConfig.from_dict(tomllib.loads(cfg.to_toml())) == cfg
+
+
+def test_train_config_refuses_a_run_that_cannot_fit_in_memory(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from swarm_env.params import MEMORY_LIMIT_ENV
+    from training.config import ConfigError, TrainConfig
+
+    monkeypatch.setenv(MEMORY_LIMIT_ENV, "1e9")
+    small = TrainConfig(env={"n_robots": 20}, n_worlds=8)
+    assert small.estimated_bytes < 1e9
+    with pytest.raises(ConfigError, match=r"n_worlds=64 worlds .* would need about .* GB"):
+        TrainConfig(env={"n_robots": 1000}, n_worlds=64)
