@@ -52,9 +52,10 @@ LENGTH_DEFAULTS_DU = {"sensing_radius": 3.5, "d_v": 1.2, "max_step": 0.1, "safet
 MEMORY_LIMIT_ENV = "SWARM_ENV_MEMORY_LIMIT"
 
 # Memory model of one world and its PettingZoo env at its peak (a step: observations,
-# neighbour arrays, reward terms, the per-agent dicts), in bytes. Calibrated on peak RSS
-# (reset and steps of FlockingEnv in fig7 and open, N = 1,000 .. 100,000, K = 16 and 64,
-# L = 32 and 256, both frames); the model lies 3-10 % above what was measured.
+# neighbour arrays, reward terms, the per-agent dicts), in bytes. Calibrated on the growth
+# of peak RSS over construction, reset, three steps and metrics() of FlockingEnv (fig7,
+# fig9 and open, N = 1,000 .. 100,000, K = 16 and 64, L = 32 and 256, both frames): the
+# model is within 2 % below and 8 % above what was measured in every case.
 _BYTES_PER_ROBOT = 800  # positions, displacements, per-agent names, spaces and dicts
 _BYTES_PER_ROBOT_NEIGHBOR = 120  # neighbour indices, distances, offsets, reward triangle
 _BYTES_PER_ROBOT_RAY = 16  # lidar slots of the observation and the lidar's temporaries
@@ -190,8 +191,9 @@ class FlockingParams:
     ``int``/``float``.
 
     Attributes:
-        n_robots: number of robots N, an int >= 1 (and the world must fit in memory, see
-            ``estimated_bytes``).
+        n_robots: number of robots N, an int >= 1; the world must fit in memory:
+            ``estimated_bytes`` <= ``memory_limit()`` (physical memory, or the environment
+            variable ``SWARM_ENV_MEMORY_LIMIT`` in bytes).
         d_u: the uniform distance d_u of the lattice (paper §2), in [1e-6, 1e6].
         sensing_radius: the sensing boundary SB (paper §2), in [1e-3, 1e3]·d_u; default
             3.5·d_u (paper §5).
@@ -206,7 +208,7 @@ class FlockingParams:
         scenario: a scenario name (``swarm_env.scenarios.SCENARIOS``), built in units of
             d_u, or a ``Scenario``, used as given, in world units (it is not scaled by d_u:
             pass ``scenario.scaled(d_u)`` for that). Its coordinates must lie within
-            ±1e9·d_u.
+            ±1e9·d_u and its patrols move at most 1e9·d_u per step.
         activation: ``"synchronous"`` (every robot moves every step) or ``"asynchronous"``
             (each robot is active with probability ``activation_prob`` per step).
         activation_prob: probability that a robot is active in a step (asynchronous only),
@@ -307,7 +309,7 @@ class FlockingParams:
 
     def _check_extent(self) -> None:
         """Refuse a scenario whose coordinates (or whose start box for N robots) reach
-        beyond ``coordinate_limit``."""
+        beyond ``coordinate_limit``, or with an obstacle patrolling faster than that."""
         extent = self.scenario.extent(self.n_robots)
         if extent > self.coordinate_limit:
             raise ValueError(
@@ -315,6 +317,13 @@ class FlockingParams:
                 f"obstacles, goal line, bounds or start box for {self.n_robots} robots); "
                 f"coordinates must lie within 1e9·d_u = {self.coordinate_limit:g}"
             )
+        for k, ob in enumerate(self.scenario.obstacles):
+            # The distance travelled, speed·t, must stay finite over any episode.
+            if ob.motion is not None and ob.motion.speed > self.coordinate_limit:
+                raise ValueError(
+                    f"scenario {self.scenario.name!r}: obstacles[{k}].motion.speed must be "
+                    f"<= 1e9·d_u = {self.coordinate_limit:g}, got {ob.motion.speed:g}"
+                )
 
     def _check_memory(self) -> None:
         limit = memory_limit()
@@ -420,6 +429,8 @@ def _default_text(cls: type, name: str, default: object) -> str:
         return f"{LENGTH_DEFAULTS_DU[name]:g}·d_u"
     if cls is FlockingParams and name == "reward_weights":
         return "all 1.0"
+    if isinstance(default, str):
+        return f'`"{default}"`'
     return f"`{default!r}`"
 
 

@@ -216,6 +216,9 @@ def test_a_scenario_beyond_the_coordinate_limit_is_refused() -> None:
     moving = Obstacle(wall.vertices, Patrol((0.0, 0.0), (0.0, 1.5e9), 1.0))
     with pytest.raises(ValueError, match="'patrol' reaches"):
         FlockingParams(scenario=Scenario("patrol", obstacles=(moving,)))
+    fast = Obstacle(wall.vertices, Patrol((0.0, 0.0), (0.0, 1.0), 1e300))
+    with pytest.raises(ValueError, match=r"obstacles\[0\]\.motion\.speed must be <= 1e9·d_u"):
+        FlockingParams(scenario=Scenario("fast", obstacles=(fast,)))
     with pytest.raises(ValueError, match="start box"):
         FlockingParams(scenario=Scenario("big", start_area_per_robot=1e17), n_robots=100)
 
