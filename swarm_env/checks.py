@@ -134,16 +134,18 @@ def check_known(
     given: Iterable[str],
     allowed: Iterable[str],
     error: type[Exception] = ValueError,
+    noun: str = "key",
 ) -> None:
     """Raise ``error`` naming the first unknown key of ``given``, its closest allowed
-    spelling and the allowed keys; ``what`` says whose keys they are."""
+    spelling and the allowed keys; ``what`` says whose keys they are, ``noun`` what a key
+    is called in the message (``"unknown parameter 'x'"``)."""
     allowed = list(allowed)
     unknown = [k for k in given if k not in allowed]
     if unknown:
         key = unknown[0]
         more = f" (and {len(unknown) - 1} more)" if len(unknown) > 1 else ""
         raise error(
-            f"{what}: unknown key {key!r}{did_you_mean(str(key), allowed)}{more}; "
+            f"{what}: unknown {noun} {key!r}{did_you_mean(str(key), allowed)}{more}; "
             f"allowed: {sorted(allowed)}"
         )
 

@@ -345,14 +345,16 @@ class FlockingParams:
     def from_kwargs(cls, **kwargs: Any) -> FlockingParams:
         """Build from keyword arguments; an unknown keyword raises ``TypeError`` naming it
         and the closest known one."""
-        check_known("FlockingParams", kwargs, cls.names(), error=TypeError)
+        check_known("FlockingParams", kwargs, cls.names(), error=TypeError, noun="parameter")
         return cls(**kwargs)
 
     def replace(self, **changes: Any) -> FlockingParams:
         """A copy with some fields changed, validated again. What the original left to its
         defaults is derived again: ``FlockingParams(scenario="fig7").replace(d_u=2)`` has
         SB = 7 and fig7 at d_u = 2. An unknown keyword raises ``TypeError``."""
-        check_known("FlockingParams.replace", changes, self.names(), error=TypeError)
+        check_known(
+            "FlockingParams.replace", changes, self.names(), error=TypeError, noun="parameter"
+        )
         inputs = cast("dict[str, Any]", self.__dict__["_inputs"])
         return self.from_kwargs(**{**inputs, **changes})
 
