@@ -1,8 +1,9 @@
 """Scenarios: obstacles, start region, goal direction and goal line of a flocking task.
 
-A ``Scenario`` is a plain frozen object; the named ones are built by ``get_scenario`` in units
-of d_u (so they scale with ``FlockingParams.d_u``). Users may pass their own ``Scenario`` to
-``parallel_env(scenario=...)``.
+A ``Scenario`` is a plain frozen object in world units; the named ones are built by
+``get_scenario(name, d_u)`` in units of d_u, so ``parallel_env(scenario="fig7", d_u=2)`` is
+fig7 scaled by 2. Users may pass their own ``Scenario`` to ``parallel_env(scenario=...)``: it
+is used as given, whatever ``d_u`` (``Scenario.scaled(d_u)`` scales one explicitly).
 
 The goal (paper §5) is a far light source seen as a direction G; ``goal_offset`` places a goal
 line {p : p·G = goal_offset} used to measure arrival.

@@ -286,7 +286,7 @@ def _validated_env(env: Any) -> dict[str, Any]:
         if key == "reward_weights":
             resolved = params.reward_weights
             env[key] = {k: getattr(resolved, k) for k in value}
-        elif key != "scenario":
+        elif key != "scenario" and value is not None:
             env[key] = getattr(params, key)
     return env
 
