@@ -265,11 +265,7 @@ class FlockingParams:
         reward_weights: RewardWeights | Mapping[str, float] | None = None,
         render_mode: str | None = None,
     ) -> None:
-        # The inputs as given, so that replace() re-derives what was left to the defaults.
-        inputs = dict(locals())
-        del inputs["self"]
         put = object.__setattr__
-        put(self, "_inputs", inputs)
         put(self, "n_robots", as_int("n_robots", n_robots, ge=1))
         du = as_float("d_u", d_u, ge=D_U_MIN, le=D_U_MAX)
         put(self, "d_u", du)
@@ -306,6 +302,13 @@ class FlockingParams:
             put(self, "scenario", get_scenario(scenario, du))
         self._check_extent()
         self._check_memory()
+        # What replace() builds from: the resolved values, except what depends on d_u and
+        # was left to the defaults or given by name, so that it is derived again.
+        inputs: dict[str, Any] = {name: getattr(self, name) for name in self.names()}
+        inputs.update({name: None for name, value in lengths.items() if value is None})
+        if not isinstance(scenario, Scenario):
+            inputs["scenario"] = scenario
+        put(self, "_inputs", inputs)
 
     def _check_extent(self) -> None:
         """Refuse a scenario whose coordinates (or whose start box for N robots) reach

@@ -90,6 +90,10 @@ def test_replace_derives_again_what_was_left_to_the_defaults() -> None:
     assert q.scenario == get_scenario("fig9", 2.0)
     assert q.replace(d_u=1.0) == p
     assert pickle.loads(pickle.dumps(q)).replace(d_u=1.0) == p
+    weights = {"safety": 2.0}
+    r = FlockingParams(reward_weights=weights)
+    weights["safety"] = 5.0  # the caller's dict is not the params' state
+    assert r.replace(n_robots=3).reward_weights.safety == 2.0
 
 
 # ---- NumPy scalars (fault 4) ---------------------------------------------------------------
