@@ -79,7 +79,7 @@ class FlockingEnv(ParallelEnv):
     Distinct positions drawn uniformly in the scenario's start square (side √(N·area per
     robot)), outside obstacles, at least ``min_start_spacing`` apart; or explicit positions
     with ``reset(options={"positions": array (N, 2)})``: real numbers, finite, within
-    ``swarm_env.inputs.POSITION_LIMIT``·d_u (10⁶·d_u) of the origin per coordinate,
+    ``coordinate_limit`` (10⁹·d_u) of the origin per coordinate,
     distinct, outside obstacles. ``reset(seed)`` takes an int >= 0 or None (the generator
     goes on). A refused reset raises ``ValueError`` and changes nothing. ``step()``,
     ``metrics()``, ``state()``, ``positions`` and ``render()`` before the first ``reset()``

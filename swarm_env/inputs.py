@@ -10,8 +10,9 @@ so the same input is accepted or refused the same way through either:
   numbers, and so are NaN, ±inf and integers too large for a float64.
 - **An action** is two real numbers (shape ``(2,)``), finite.
 - **Start positions** are an ``(n_robots, 2)`` array of real numbers, finite, at most
-  ``POSITION_LIMIT * d_u`` from the origin in each coordinate, pairwise distinct and outside
-  every obstacle (the world checks the last, as it holds the obstacles).
+  ``FlockingParams.coordinate_limit`` (1e9·d_u) from the origin in each coordinate,
+  pairwise distinct and outside every obstacle (the world checks the last, as it holds the
+  obstacles).
 - **A seed** is ``None`` or an integer >= 0 (Python or NumPy, not ``bool``).
 
 A refused input raises ``ValueError`` with one line naming it (the robot, for an action),
@@ -30,12 +31,6 @@ from collections.abc import Callable
 import numpy as np
 
 from swarm_env.checks import as_int
-
-# Start positions may lie at most this many d_u from the origin in each coordinate. Far more
-# than any scenario needs (they span ~100 d_u), and small enough that squared distances
-# between robots stay finite in float64, ``state()`` stays finite in float32, and a
-# float64 position still resolves ~1e-10 d_u, far below the 1e-3 d_u obstacle margin.
-POSITION_LIMIT = 1e6
 
 _REAL_KINDS = frozenset("fiu")
 _dtype_of = operator.attrgetter("dtype")
@@ -152,10 +147,11 @@ def _actions_fault(
     return f"actions must be an array of shape {shape} of real numbers"
 
 
-def as_positions(positions: object, n: int, d_u: float) -> np.ndarray:
+def as_positions(positions: object, n: int, limit: float) -> np.ndarray:
     """Explicit start positions as an ``(n, 2)`` float64 array (a copy), or a ``ValueError``:
-    real numbers, finite, within ``POSITION_LIMIT * d_u`` of the origin, distinct. Whether
-    they lie outside the obstacles is the world's check."""
+    real numbers, finite, within ``limit`` of the origin in each coordinate (the world
+    passes ``params.coordinate_limit``), distinct. Whether they lie outside the obstacles
+    is the world's check."""
     p = real_array(positions)
     if p is None:
         raise ValueError(
@@ -165,12 +161,11 @@ def as_positions(positions: object, n: int, d_u: float) -> np.ndarray:
         raise ValueError(f"positions must have shape ({n}, 2) for n_robots={n}, got {p.shape}")
     if not np.isfinite(p).all():
         raise ValueError("positions must be finite (found NaN or inf)")
-    limit = POSITION_LIMIT * d_u
     far = np.abs(p).max(axis=1) > limit
     if far.any():
         i = int(np.flatnonzero(far)[0])
         raise ValueError(
-            f"positions must lie within {POSITION_LIMIT:g}·d_u = {limit:g} of the origin in "
+            f"positions must lie within {limit:g} (coordinate_limit, 1e9·d_u) of the origin in "
             f"each coordinate; robot {i} is at {p[i].tolist()}"
         )
     if len(np.unique(p, axis=0)) != n:

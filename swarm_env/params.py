@@ -10,8 +10,10 @@ Bounds. Every parameter is bounded to what the float64 world and the float32 obs
 can carry, so that no accepted value gives inf or NaN: lengths are within ``[1e-6, 1e6]``
 (``d_u``) and within ``[1e-3, 1e3]·d_u`` (the other lengths), so squared lengths stay far
 inside float64 and observations far inside float32; reward weights are at most ``1e6``;
-everything the world places or moves stays within ``±1e9·d_u`` (``coordinate_limit``),
-where float64 still resolves ``1e-7·d_u``, far below the motion margin ``1e-3·d_u``. The
+the scenario's extent, explicit start positions and the farthest a robot can travel in an
+episode (``max_cycles·max_step``) are each within ``1e9·d_u`` (``coordinate_limit``), so
+no coordinate exceeds ``2e9·d_u``, where float64 still resolves ``5e-7·d_u``, far below
+the motion margin ``1e-3·d_u``. The
 memory a world would need (``estimated_bytes``) must fit ``memory_limit()``.
 """
 
@@ -383,9 +385,9 @@ class FlockingParams:
 
     @property
     def coordinate_limit(self) -> float:
-        """1e9·d_u: every coordinate the world holds (scenario, start positions, robots
-        after ``max_cycles`` steps) stays within ±this, where float64 still resolves
-        1e-7·d_u."""
+        """1e9·d_u: the bound on the scenario's extent, on explicit start positions (each
+        coordinate) and on the distance a robot can travel in an episode
+        (``max_cycles·max_step``); so no coordinate exceeds 2e9·d_u."""
         return COORDINATE_LIMIT_DU * self.d_u
 
     @property

@@ -98,7 +98,7 @@ class FlockingWorld:
         """Explicit start positions as an (N, 2) float64 array, or a ValueError saying why
         (rules in ``swarm_env.inputs``; also outside every obstacle at step 0). Changes
         nothing."""
-        p = inputs.as_positions(positions, self.n_robots, self.params.d_u)
+        p = inputs.as_positions(positions, self.n_robots, self.params.coordinate_limit)
         self.field.update(0)
         try:
             inside = self.field.contains(p)

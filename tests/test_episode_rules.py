@@ -18,7 +18,7 @@ import pytest
 
 from swarm_env import flocking_v0
 from swarm_env.env import FlockingEnv
-from swarm_env.inputs import POSITION_LIMIT
+from swarm_env.params import COORDINATE_LIMIT_DU as POSITION_LIMIT
 from swarm_env.world import StepResult
 from training.vec_env import FlockingVecEnv
 
@@ -291,7 +291,7 @@ POSITIONS: list[tuple[str, Any, str | None]] = [
     ("bool in a list", [[0.0, 0.0], [True, 0.0], [0.0, 1.0]], "real numbers"),
     ("str", "here", "numeric"),
     ("object with None", [[0.0, 0.0], [None, 0.0], [0.0, 1.0]], "NoneType"),
-    ("near 1e200", GOOD * 1e200, "within 1e\\+06·d_u"),
+    ("near 1e200", GOOD * 1e200, "coordinate_limit, 1e9·d_u"),
     ("just past the limit", GOOD * (POSITION_LIMIT * 1.001), "robot 1 is at"),
     ("int beyond float64", [[0, 0], [10**400, 0], [0, 1]], "real numbers"),
     ("ragged", [[0.0, 0.0], [1.0], [0.0, 1.0]], "real numbers"),
@@ -332,12 +332,12 @@ def test_the_position_limit_scales_with_d_u_and_keeps_the_maths_finite() -> None
         assert all(np.isfinite(o).all() for o in obs.values())
         assert np.isfinite(list(rewards.values())).all()
     metrics = env.metrics()  # 1e200 made scipy overflow here
-    assert np.isfinite(metrics["min_pair_distance"]) and metrics["min_pair_distance"] > 1e6
+    assert np.isfinite(metrics["min_pair_distance"]) and metrics["min_pair_distance"] > 1e9
     assert np.isfinite(env.state()).all()
     with pytest.raises(ValueError, match="within"):
         env.reset(options={"positions": 2 * far})
     env2 = flocking_v0.parallel_env(n_robots=N, scenario="open", d_u=2.0)
-    env2.reset(options={"positions": 2 * far})  # within 1e6 · d_u for d_u = 2
+    env2.reset(options={"positions": 2 * far})  # within 1e9 · d_u for d_u = 2
 
 
 # ---- reset first ----------------------------------------------------------------------
