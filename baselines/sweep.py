@@ -34,9 +34,12 @@ Metrics of one episode of T steps (each from ``swarm_env.metrics``, via the env'
   that a moving obstacle pushed);
 - **isolated**: robots at the end with no robot within 1.22 d_u (``pair_distances_within``).
 
-``--out PATH`` writes the table (PATH, markdown) and PATH with suffix ``.json``: the
-settings, every episode's scalars (also the share of robot-steps per behaviour) and each
-row's means. ``--jobs N`` runs episodes in N processes; results do not depend on N (each
+``--out PATH.md`` writes the table (markdown) and ``PATH.json``: the settings, every
+episode's scalars (also the share of robot-steps per behaviour) and each row's means. An
+output is never replaced silently (the rule of every ``swarm-env`` command): if either
+file exists, both go to the next free ``PATH_2.md``/``.json``, ``PATH_3`` ..., unless
+``--overwrite``; the command says where it wrote. Every input, and the files, are checked
+before the first episode runs. ``--jobs N`` runs episodes in N processes; results do not depend on N (each
 episode is determined by its seed).
 """
 
@@ -52,13 +55,16 @@ import sys
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 
+from baselines.commands import check_targets, distinct, env_params
 from baselines.lee_chong import BEHAVIORS, ControllerChoices, LeeChongPolicy
 from swarm_env import metrics as M
+from swarm_env.clitools import CommandError, Parser, check_writable, nonnegative_int, positive_int
 from swarm_env.episode import run_episode, to_jsonable
 from swarm_env.params import FlockingParams
 from swarm_env.scenarios import SCENARIOS
@@ -67,8 +73,14 @@ DEFAULT_SCENARIOS = ("open", "fig7", "fig9")
 DEFAULT_STEPS = {"open": 800, "fig7": 1500, "fig9": 1200, "corridor": 1500}
 ISOLATION_RADIUS = 1.22  # times d_u: a robot with nobody this close is "isolated"
 OR = "--or"
-# Options of the grid itself; the others are set by their own options (--scenarios, ...).
-_RESERVED_ENV = {"scenario": "--scenarios", "n_robots": "--n-robots", "max_cycles": "--steps"}
+# FlockingParams fields that --env may not set: their own options set them (or, for
+# render_mode, nothing here would use it).
+_RESERVED_ENV = {
+    "scenario": "set it with --scenarios",
+    "n_robots": "set it with --n-robots",
+    "max_cycles": "set it with --steps",
+    "render_mode": "the sweep renders nothing",
+}
 CHOICE_FIELDS: dict[str, dataclasses.Field[Any]] = {
     f.name: f for f in dataclasses.fields(ControllerChoices)
 }
@@ -196,17 +208,22 @@ def parse_choice_value(name: str, text: str) -> Any:
 
 
 def parse_set(text: str) -> tuple[str, list[Any]]:
-    """``FIELD=V1,V2,...`` -> (field, values); ValueError naming the field if bad."""
+    """``FIELD=V1,V2,...`` -> (field, values); ValueError naming the field if bad, or if a
+    value is given twice (``default`` counts as the default's value)."""
     name, sep, values = text.partition("=")
     name = name.strip()
     if not sep or not values.strip():
         raise ValueError(_field_error(f"--set {text!r}: expected FIELD=V1,V2,..."))
     if name not in CHOICE_FIELDS:
-        raise ValueError(_field_error(f"--set: unknown field {name!r}"))
+        raise ValueError(_field_error(f"--set {text!r}: unknown field {name!r}"))
     try:
-        return name, [parse_choice_value(name, v) for v in values.split(",")]
+        parsed = [parse_choice_value(name, v) for v in values.split(",")]
     except ValueError as e:
         raise ValueError(_field_error(f"--set {text!r}: {e}")) from None
+    twice = [v for k, v in enumerate(parsed) if v in parsed[:k]]
+    if twice:
+        raise ValueError(f"--set {text!r}: {name}={twice[0]} given twice")
+    return name, parsed
 
 
 def product_rows(sets: Sequence[tuple[str, list[Any]]]) -> list[dict[str, Any]]:
@@ -216,6 +233,22 @@ def product_rows(sets: Sequence[tuple[str, list[Any]]]) -> list[dict[str, Any]]:
     if dup:
         raise ValueError(_field_error(f"--set: field(s) {dup} given twice in one grid"))
     return [dict(zip(names, combo)) for combo in itertools.product(*(v for _, v in sets))]
+
+
+def grid_rows(groups: Sequence[Sequence[str]]) -> list[dict[str, Any]]:
+    """The union of the products of each ``--or`` group's ``--set`` texts; ValueError if a
+    group is empty or two rows make the same choices (each row would be run twice)."""
+    if len(groups) > 1 and not all(groups):
+        raise ValueError(
+            f"{OR}: every group needs a --set (a row of defaults: --set FIELD=default)"
+        )
+    rows = [r for texts in groups for r in product_rows([parse_set(t) for t in texts])]
+    made = [ControllerChoices(**r) for r in rows]
+    for k, choices in enumerate(made):
+        if choices in made[:k]:
+            first = rows[made.index(choices)]
+            raise ValueError(f"--set: rows {first} and {rows[k]} make the same choices")
+    return rows
 
 
 def parse_env_value(text: str) -> Any:
@@ -228,13 +261,51 @@ def parse_env_value(text: str) -> Any:
     return {"none": None, "true": True, "false": False}.get(text.lower(), text)
 
 
+def env_overrides(texts: Sequence[str]) -> dict[str, Any]:
+    """``--env KEY=VALUE`` texts as keyword arguments; ValueError if malformed, reserved
+    (set by another option) or given twice."""
+    out: dict[str, Any] = {}
+    for text in texts:
+        key, sep, value = text.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--env {text!r}: expected KEY=VALUE")
+        if key in _RESERVED_ENV:
+            raise ValueError(f"--env {key}: {_RESERVED_ENV[key]}")
+        if key in out:
+            raise ValueError(f"--env {key}: given twice")
+        out[key] = parse_env_value(value.strip())
+    return out
+
+
+def episode_steps(texts: Sequence[str], scenarios: Sequence[str]) -> dict[str, int]:
+    """Steps per scenario: ``DEFAULT_STEPS`` with the ``--steps SCEN=N`` overrides;
+    ValueError if malformed, given twice, or for a scenario not swept (it would be ignored)."""
+    out: dict[str, int] = {}
+    for text in texts:
+        scen, _, n = text.partition("=")
+        if scen not in SCENARIOS:
+            raise ValueError(f"--steps {text!r}: scenario must be one of {sorted(SCENARIOS)}")
+        if scen not in scenarios:
+            raise ValueError(f"--steps {text!r}: {scen} is not in --scenarios")
+        if scen in out:
+            raise ValueError(f"--steps {text!r}: {scen} given twice")
+        try:
+            out[scen] = positive_int(n)
+        except argparse.ArgumentTypeError:
+            raise ValueError(f"--steps {text!r}: N must be an int >= 1") from None
+    return {scen: out.get(scen, DEFAULT_STEPS[scen]) for scen in scenarios}
+
+
 # ---- command line --------------------------------------------------------------------------
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="swarm-env sweep",
         description="Run the rule controller over a grid of ControllerChoices and print one "
         "markdown table per scenario (means over seeds). Rows: the cartesian product of the "
-        f"--set lists; '{OR}' starts another product (the rows are the union).",
+        f"--set lists; '{OR}' starts another product (the rows are the union). --out PATH.md "
+        "also writes the table and PATH.json; if either exists, they go to the next free "
+        "PATH_2.md/.json, PATH_3 ... (--overwrite: replace them).",
         epilog="Metrics: " + DEFINITIONS + ". Fields: " + ", ".join(CHOICE_FIELDS) + ".",
     )
     p.add_argument(
@@ -256,8 +327,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS), choices=sorted(SCENARIOS)
     )
-    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    p.add_argument("--n-robots", type=int, default=100)
+    p.add_argument("--seeds", nargs="+", type=nonnegative_int, default=[0, 1, 2])
+    p.add_argument("--n-robots", type=positive_int, default=100)
     p.add_argument(
         "--steps",
         action="append",
@@ -267,9 +338,16 @@ def parser() -> argparse.ArgumentParser:
         + ", ".join(f"{k} {v}" for k, v in DEFAULT_STEPS.items())
         + ")",
     )
-    p.add_argument("--record-every", type=int, default=10, help="record metrics every k steps")
-    p.add_argument("--jobs", type=int, default=1, help="episodes run in this many processes")
-    p.add_argument("--out", type=Path, default=None, help="write the table here (.md) + .json")
+    p.add_argument(
+        "--record-every", type=positive_int, default=10, help="record metrics every k steps"
+    )
+    p.add_argument(
+        "--jobs", type=positive_int, default=1, help="episodes run in this many processes"
+    )
+    p.add_argument(
+        "--out", type=Path, default=None, help="write the table here (PATH.md) and PATH.json"
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace the --out files if they exist")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -289,114 +367,120 @@ def _command(argv: Sequence[str]) -> str:
     return (prog or "python -m baselines.sweep") + (" " + shlex.join(argv) if argv else "")
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    command = _command(argv)
-    ap = parser()
-    groups = _split_or(argv)
-    try:
-        args = ap.parse_args([a for a in argv if a != OR])
-        # Each --or group's own --set lists (the other options may stand in any group).
-        only_sets = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
-        only_sets.add_argument("--set", dest="sets", action="append", default=[])
-        grids = [only_sets.parse_known_args(g)[0].sets for g in groups]
-        try:
-            rows = [r for sets in grids for r in product_rows(_sets(sets))]
-            env_kw = _env_overrides(args.env)
-            steps = _steps(args.steps)
-        except ValueError as e:
-            ap.error(str(e))
-        if args.n_robots < 1:
-            ap.error(f"--n-robots must be >= 1, got {args.n_robots}")
-        if args.record_every < 1:
-            ap.error(f"--record-every must be >= 1, got {args.record_every}")
-        if args.jobs < 1:
-            ap.error(f"--jobs must be >= 1, got {args.jobs}")
-        env_of: dict[str, dict[str, Any]] = {}
-        for scen in args.scenarios:
-            kw = {**env_kw, "scenario": scen, "n_robots": args.n_robots}
-            kw["max_cycles"] = steps.get(scen, DEFAULT_STEPS[scen])
-            try:
-                FlockingParams.from_kwargs(**kw)
-            except (TypeError, ValueError) as e:
-                ap.error(f"--env: {e}")
-            env_of[scen] = kw
-    except SystemExit as e:  # argparse's errors (exit 2) and --help (exit 0)
-        return int(e.code or 0) if not isinstance(e.code, str) else 2
+def output_files(path: Path, overwrite: bool = False) -> tuple[Path, Path]:
+    """The table and JSON files ``--out PATH`` writes: ``PATH.md`` and ``PATH.json``, or the
+    next free ``PATH_2``, ``PATH_3`` ... if either exists, unless ``overwrite``.
 
+    The rule of every ``swarm-env`` output (``swarm_env.clitools``), for a pair of files.
+    Checks that they can be written; creates nothing. ``CommandError`` if not.
+    """
+    if path.is_dir():
+        raise CommandError(f"--out {path}: is a folder; give a file name PATH.md")
+    if path.suffix not in ("", ".md"):
+        raise CommandError(
+            f"--out {path}: the table is markdown: give a name ending in .md "
+            "(the .json goes beside it)"
+        )
+    md = path.with_suffix(".md")
+    check_writable(md.parent, what=f"--out {path}: folder")
+    k = 1
+    while not overwrite and (md.exists() or md.with_suffix(".json").exists()):
+        k += 1
+        md = path.with_name(f"{path.stem}_{k}.md")
+    pair = (md, md.with_suffix(".json"))
+    check_targets(md.parent, [p.name for p in pair], what=f"--out {path}:")
+    return pair
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """A validated sweep: its grid, its episodes' envs and where its files go."""
+
+    command: str
+    args: argparse.Namespace
+    rows: list[dict[str, Any]]
+    env_kw: dict[str, Any]  # the --env overrides
+    env_of: dict[str, dict[str, Any]]  # every scenario's env keyword arguments
+    out: tuple[Path, Path] | None  # the table's .md and .json, if --out
+
+    @property
+    def steps(self) -> dict[str, int]:
+        return {s: kw["max_cycles"] for s, kw in self.env_of.items()}
+
+
+def plan_sweep(argv: Sequence[str]) -> SweepPlan:
+    """Check every input and the output files, before any work; ``CommandError`` if bad
+    (the parser's own errors exit 2 with one line)."""
+    args = parser().parse_args([a for a in argv if a != OR])
+    # Each --or group's own --set lists (the other options may stand in any group).
+    only_sets = Parser(prog="swarm-env sweep", add_help=False, allow_abbrev=False)
+    only_sets.add_argument("--set", dest="sets", action="append", default=[])
+    groups = [only_sets.parse_known_args(g)[0].sets for g in _split_or(argv)]
+    try:
+        scenarios = distinct(args.scenarios, "--scenarios")
+        distinct(args.seeds, "--seeds")
+        rows = grid_rows(groups)
+        env_kw = env_overrides(args.env)
+        steps = episode_steps(args.steps, scenarios)
+    except ValueError as e:
+        raise CommandError(str(e)) from None
+    env_of: dict[str, dict[str, Any]] = {}
+    for scen in scenarios:
+        kw = {**env_kw, "scenario": scen, "n_robots": args.n_robots, "max_cycles": steps[scen]}
+        env_params(kw, f"scenario {scen}")
+        env_of[scen] = kw
+    out = None if args.out is None else output_files(args.out, args.overwrite)
+    return SweepPlan(_command(argv), args, rows, env_kw, env_of, out)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``swarm-env sweep``: plan (all checks), run every episode, print, write."""
+    plan = plan_sweep(list(sys.argv[1:] if argv is None else argv))
+    args = plan.args
     tasks = [
-        Task(k, scen, seed, row, env_of[scen], args.record_every)
-        for k, row in enumerate(rows)
+        Task(k, scen, seed, row, plan.env_of[scen], args.record_every)
+        for k, row in enumerate(plan.rows)
         for scen in args.scenarios
         for seed in args.seeds
     ]
     start = time.perf_counter()
     episodes = run_tasks(tasks, args.jobs, progress=not args.no_progress)
     wall = time.perf_counter() - start
-    result = aggregate(rows, episodes, args.scenarios, args.seeds)
-    fields = list(dict.fromkeys(name for row in rows for name in row))
-    md = render(command, result, fields, args, env_kw, {s: env_of[s]["max_cycles"] for s in env_of})
+    result = aggregate(plan.rows, episodes, args.scenarios, args.seeds)
+    fields = list(dict.fromkeys(name for row in plan.rows for name in row))
+    md = render(plan.command, result, fields, args, plan.env_kw, plan.steps)
     print(md, end="")
-    print(
-        f"{len(tasks)} episodes in {wall:.1f} s with --jobs {args.jobs}",
-        file=sys.stderr,
-    )
-    if args.out is not None:
-        out = args.out if args.out.suffix == ".md" else args.out.with_suffix(".md")
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(md)
-        doc = {
-            "command": command,
-            "definitions": definitions(env_kw),
-            "settings": {
-                "scenarios": args.scenarios,
-                "seeds": args.seeds,
-                "n_robots": args.n_robots,
-                "steps": {s: env_of[s]["max_cycles"] for s in env_of},
-                "record_every": args.record_every,
-                "env": env_kw,
-                "isolation_radius_du": ISOLATION_RADIUS,
-            },
-            "wall_time_s": wall,
-            "jobs": args.jobs,
-            "rows": result,
-        }
-        json_path = out.with_suffix(".json")
-        json_path.write_text(json.dumps(to_jsonable(doc), indent=1) + "\n")
-        print(f"wrote {out} and {json_path}", file=sys.stderr)
+    print(f"{len(tasks)} episodes in {wall:.1f} s with --jobs {args.jobs}", file=sys.stderr)
+    if plan.out is not None:
+        write_outputs(plan, md, result, wall)
     return 0
 
 
-def _sets(texts: Sequence[str]) -> list[tuple[str, list[Any]]]:
-    return [parse_set(t) for t in texts]
-
-
-def _env_overrides(texts: Sequence[str]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for text in texts:
-        key, sep, value = text.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise ValueError(f"--env {text!r}: expected KEY=VALUE")
-        if key in _RESERVED_ENV:
-            raise ValueError(f"--env {key}: set it with {_RESERVED_ENV[key]}")
-        out[key] = parse_env_value(value.strip())
-    return out
-
-
-def _steps(texts: Sequence[str]) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for text in texts:
-        scen, _, n = text.partition("=")
-        if scen not in SCENARIOS:
-            raise ValueError(f"--steps {text!r}: scenario must be one of {sorted(SCENARIOS)}")
-        try:
-            out[scen] = int(n)
-        except ValueError:
-            raise ValueError(f"--steps {text!r}: N must be an int >= 1") from None
-        if out[scen] < 1:
-            raise ValueError(f"--steps {text!r}: N must be an int >= 1")
-    return out
+def write_outputs(plan: SweepPlan, md: str, result: list[dict[str, Any]], wall: float) -> None:
+    """The table (markdown) and its JSON: the settings, every episode and each row's means."""
+    assert plan.out is not None
+    md_path, json_path = plan.out
+    args = plan.args
+    md_path.parent.mkdir(parents=True, exist_ok=True)
+    md_path.write_text(md)
+    doc = {
+        "command": plan.command,
+        "definitions": definitions(plan.env_kw),
+        "settings": {
+            "scenarios": args.scenarios,
+            "seeds": args.seeds,
+            "n_robots": args.n_robots,
+            "steps": plan.steps,
+            "record_every": args.record_every,
+            "env": plan.env_kw,
+            "isolation_radius_du": ISOLATION_RADIUS,
+        },
+        "wall_time_s": wall,
+        "jobs": args.jobs,
+        "rows": result,
+    }
+    json_path.write_text(json.dumps(to_jsonable(doc), indent=1) + "\n")
+    print(f"wrote {md_path} and {json_path}", file=sys.stderr)
 
 
 def run_tasks(tasks: Sequence[Task], jobs: int, progress: bool = True) -> list[dict[str, Any]]:
@@ -406,12 +490,13 @@ def run_tasks(tasks: Sequence[Task], jobs: int, progress: bool = True) -> list[d
     bar = tqdm(total=len(tasks), desc="sweep", unit="episode", disable=not progress)
     out: list[dict[str, Any]] = []
     try:
-        if jobs == 1:
+        if jobs == 1 or len(tasks) <= 1:
             for task in tasks:
                 out.append(run_task(task))
                 bar.update(1)
         else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
+            # No more processes than episodes: the others would only start and idle.
+            with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
                 for res in pool.map(run_task, tasks):  # in task order
                     out.append(res)
                     bar.update(1)
@@ -508,4 +593,6 @@ def render(
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from swarm_env.cli import main as cli_main
+
+    sys.exit(cli_main(["sweep", *sys.argv[1:]]))

@@ -1,0 +1,66 @@
+"""The figures that ``swarm-env run``, ``swarm-env reproduce`` and the evaluation share."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from swarm_env.episode import EpisodeRecord
+from swarm_env.render import save_figure
+
+
+def plot_neighbor_counts(
+    records: Sequence[EpisodeRecord], path: Path, title: str, labels: Sequence[str] | None = None
+) -> Path:
+    """The paper's Fig. 8/11: number of robots with k = 0…6 neighbours at d_u over time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(records)
+    fig, axes = plt.subplots(1, n, figsize=(5.2 * n, 3.8), squeeze=False, sharey=False)
+    cmap = plt.get_cmap("viridis")
+    names: Sequence[str | None] = list(labels) if labels else [None] * n
+    for ax, rec, lab in zip(axes[0], records, names, strict=True):
+        hist = np.asarray(rec.neighbor_histogram)
+        time_s = np.asarray(rec.t) * rec.dt
+        for k in range(hist.shape[1]):
+            ax.plot(time_s, hist[:, k], color=cmap(k / (hist.shape[1] - 1)), label=f"k = {k}")
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("robots with k neighbours at d_u")
+        if n > 1 or lab:
+            ax.set_title(lab or f"{rec.scenario}, N = {rec.n_robots}, SB = {rec.sensing_radius:g}")
+        ax.grid(alpha=0.3)
+    axes[0][-1].legend(loc="upper right", fontsize=8, ncol=2)
+    fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def plot_series(
+    records: Sequence[EpisodeRecord],
+    key: str,
+    ylabel: str,
+    path: Path,
+    title: str,
+    labels: Sequence[str] | None = None,
+) -> Path:
+    """One metric over time, one line per episode."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for i, rec in enumerate(records):
+        lab = labels[i] if labels else f"N = {rec.n_robots}"
+        ax.plot(np.asarray(rec.t) * rec.dt, getattr(rec, key), label=lab, drawstyle="steps-post")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    if len(records) > 1 or labels:
+        ax.legend(fontsize=8)
+    return save_figure(fig, path)
