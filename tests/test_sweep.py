@@ -12,6 +12,7 @@ import pytest
 from baselines import LeeChongPolicy
 from baselines import sweep as S
 from swarm_env import flocking_v0
+from swarm_env.cli import main
 
 TINY = ["--n-robots", "10", "--seeds", "0", "--no-progress", "--steps", "open=30"]
 
@@ -83,9 +84,9 @@ def test_rows_are_the_product_of_the_set_lists(tmp_path: Path) -> None:
 def test_bad_field_or_value_is_a_clear_error(
     argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert S.main([*argv, "--no-progress"]) == 2
+    assert main(["sweep", *argv, "--no-progress"]) == 2
     err = capsys.readouterr().err
-    assert needle in err
+    assert needle in err and len(err.strip().splitlines()) == 1
     if argv[0] == "--set":
         assert "allowed fields: area_half_angle" in err  # names what is allowed
 
@@ -184,3 +185,24 @@ def test_the_header_states_the_tolerance_the_episodes_used(tmp_path: Path) -> No
     doc = _run(tmp_path, *TINY, "--scenarios", "open", "--env", "du_tolerance=0.2", name="tol")
     assert "d_u ± 0.2 d_u" in doc["definitions"]
     assert "d_u ± 0.2 d_u" in (tmp_path / "tol.md").read_text()
+
+
+def test_out_never_replaces_a_table_silently(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--out follows the rule of every output: an existing table (or its .json) sends both
+    files to the next free PATH_2; --overwrite replaces them; the command says where."""
+    argv = [*TINY, "--scenarios", "open", "--out", str(tmp_path / "t.md")]
+    (tmp_path / "t.json").write_text("{}")  # only the .json of an earlier table
+    assert S.main(argv) == 0
+    assert f"wrote {tmp_path / 't_2.md'} and {tmp_path / 't_2.json'}" in capsys.readouterr().err
+    assert (tmp_path / "t.json").read_text() == "{}" and not (tmp_path / "t.md").exists()
+    assert S.main(argv) == 0
+    assert (tmp_path / "t_3.md").exists() and (tmp_path / "t_3.json").exists()
+    table = (tmp_path / "t_2.md").read_text()
+    assert S.main([*argv, "--overwrite"]) == 0
+    assert json.loads((tmp_path / "t.json").read_text())["rows"]
+    assert (tmp_path / "t.md").read_text().split("\n", 1)[1] == table.split("\n", 1)[1]
+    # A name without a suffix gets .md, as before.
+    assert S.main([*TINY, "--scenarios", "open", "--out", str(tmp_path / "plain")]) == 0
+    assert (tmp_path / "plain.md").exists() and (tmp_path / "plain.json").exists()
