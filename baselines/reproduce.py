@@ -125,9 +125,11 @@ def reproduce_parser() -> argparse.ArgumentParser:
         "--overwrite", action="store_true", help="write into --out even if it holds files"
     )
     p.add_argument(
-        "--quick", action="store_true", help=f"one seed, {QUICK_STEPS} steps (a smoke test)"
+        "--quick",
+        action="store_true",
+        help=f"a smoke test: one seed, {QUICK_STEPS} steps unless --max-cycles",
     )
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 

@@ -39,8 +39,10 @@ episode's scalars (also the share of robot-steps per behaviour) and each row's m
 output is never replaced silently (the rule of every ``swarm-env`` command): if either
 file exists, both go to the next free ``PATH_2.md``/``.json``, ``PATH_3`` ..., unless
 ``--overwrite``; the command says where it wrote. Every input, and the files, are checked
-before the first episode runs. ``--jobs N`` runs episodes in N processes; results do not depend on N (each
-episode is determined by its seed).
+before the first episode runs.
+
+``--jobs N`` runs episodes in N processes; results do not depend on N (each episode is
+determined by its seed).
 """
 
 from __future__ import annotations
