@@ -95,6 +95,9 @@ def test_reproduce_follows_the_same_rule_and_records_its_regeneration_command(
     quick = R.plan_reproduce(parse(["--quick", "--seeds", "4", "--max-cycles", "150"]))
     assert quick.seeds == (4,) and quick.steps == 150
     assert quick.command == "swarm-env reproduce --quick --seeds 4 --max-cycles 150"
+    # "." has no name to add _2 to: the fresh folder goes beside the working folder.
+    assert R.plan_reproduce(parse(["--out", "."])).out == tmp_path.with_name(f"{tmp_path.name}_2")
+    assert R.plan_reproduce(parse(["--out", "docs/.."])).out.name == f"{tmp_path.name}_2"
     assert not any(tmp_path.glob("runs*")) and not any(tmp_path.glob("docs_*"))  # creates nothing
 
 
