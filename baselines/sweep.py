@@ -11,7 +11,10 @@ values (angles in degrees, as the fields take them; ``default`` is the field's d
 the rows are the cartesian product of all ``--set`` lists (none: one row, the defaults).
 A grid that is not a product is a union of products separated by ``--or``:
 ``--set navigation=literal --set area_half_angle=95,60 --or --set navigation=drift``.
-``--env KEY=VALUE`` (repeatable) overrides ``FlockingParams`` fields (validated by the env).
+Every group needs a ``--set`` (``--set FIELD=default`` is a row of defaults). A row, a seed,
+a scenario, an ``--env`` key or a ``--steps`` scenario given twice is refused rather than
+run (or weighed) twice. ``--env KEY=VALUE`` (repeatable) overrides ``FlockingParams``
+fields (validated by the env before the first episode).
 
 Metrics of one episode of T steps (each from ``swarm_env.metrics``, via the env's
 ``metrics()``); the table shows their mean over seeds:
