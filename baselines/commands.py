@@ -9,7 +9,6 @@ input.
 from __future__ import annotations
 
 import importlib.util
-import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
@@ -41,14 +40,6 @@ def distinct(values: Iterable[T], option: str) -> list[T]:
             raise CommandError(f"{option}: {v} given twice")
         seen.append(v)
     return seen
-
-
-def named_folder(path: Path) -> Path:
-    """``path`` with a name of its own: ``.``, ``..`` and ``a/..`` become absolute, so that
-    the ``_2`` of the output rule lands beside the folder meant, not in a folder named
-    ``.._2`` (or nowhere: ``.`` has no name)."""
-    normal = Path(os.path.normpath(path))
-    return normal.resolve() if normal.name in ("", ".", "..") else normal
 
 
 def check_video_backend(kind: str) -> None:

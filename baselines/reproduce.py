@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.commands import check_targets, distinct, env_params, named_folder
+from baselines.commands import check_targets, distinct, env_params
 from baselines.lee_chong import LeeChongPolicy
 from baselines.plots import plot_neighbor_counts, plot_series
 from swarm_env.clitools import CommandError, Parser, nonnegative_int, output_dir, positive_int
@@ -176,7 +176,7 @@ def plan_reproduce(args: argparse.Namespace) -> ReproducePlan:
     jobs = tuple(experiment_jobs(seeds, steps))
     for job in jobs:
         env_params(job.env_kwargs, f"experiment {job.name}")  # e.g. an env bound on max_cycles
-    out = output_dir(named_folder(args.out or DEFAULT_OUT), overwrite=args.overwrite)
+    out = output_dir(args.out or DEFAULT_OUT, overwrite=args.overwrite)
     check_targets(out, [REPORT], [FIGURES])
     check_targets(out / FIGURES, FIGURE_FILES)
     return ReproducePlan(

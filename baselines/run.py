@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.commands import check_targets, check_video_backend, env_params, named_folder
+from baselines.commands import check_targets, check_video_backend, env_params
 from baselines.lee_chong import LeeChongPolicy
 from baselines.plots import plot_neighbor_counts, plot_series
 from swarm_env.clitools import (
@@ -91,7 +91,7 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     env_params(env_kwargs)  # the env's own bounds (e.g. sensing_radius against d_u)
     check_video_backend(args.video)
     default = Path("runs") / f"run-{args.scenario}-n{args.n_robots}-seed{args.seed}"
-    out = output_dir(named_folder(args.out or default), overwrite=args.overwrite, what="--out")
+    out = output_dir(args.out or default, overwrite=args.overwrite, what="--out")
     video_file = () if args.video == "none" else (f"episode.{args.video}",)
     check_targets(out, [*video_file, *FILES])
     return RunPlan(

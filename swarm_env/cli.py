@@ -20,8 +20,8 @@ from swarm_env.checks import did_you_mean
 from swarm_env.clitools import CommandError
 
 COMMANDS: dict[str, tuple[str, str]] = {
-    "run": ("baselines.experiments", "run the rule policy on one scenario and write figures"),
-    "reproduce": ("baselines.experiments", "rerun the paper's experiments (§5)"),
+    "run": ("baselines.run", "run the rule policy on one scenario and write figures"),
+    "reproduce": ("baselines.reproduce", "rerun the paper's experiments (§5)"),
     "sweep": ("baselines.sweep", "run the rule controller over a grid of its choices"),
     "bench": ("training.bench", "measure speed; --peers times VMAS and MPE2 too"),
     "train": ("training.train", "train PPO with Stable-Baselines3"),

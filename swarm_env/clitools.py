@@ -97,6 +97,9 @@ def output_dir(path: Path, *, overwrite: bool = False, what: str = "--out") -> P
     check_writable(path, what)
     if overwrite or not path.exists() or not any(path.iterdir()):
         return path
+    # ".", ".." and "a/.." have no name of their own: the _K goes beside the folder meant.
+    normal = Path(os.path.normpath(path))
+    path = normal.resolve() if normal.name in ("", ".", "..") else normal
     k = 2
     while True:
         candidate = path.with_name(f"{path.name}_{k}")

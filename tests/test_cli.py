@@ -125,3 +125,14 @@ def test_check_writable_finds_a_read_only_place() -> None:
     # /proc refuses new files even for root, whose permission bits are no obstacle.
     with pytest.raises(CommandError, match="not writable"):
         check_writable(Path("/proc/swarm-env-test/out"))
+
+
+def test_output_dir_of_dot_puts_the_next_name_beside_the_folder_meant(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    here = tmp_path / "results"
+    here.mkdir()
+    (here / "report.md").write_text("")
+    monkeypatch.chdir(here)
+    assert output_dir(Path(".")) == tmp_path / "results_2"
+    assert output_dir(Path("../results")) == Path("../results_2")

@@ -49,7 +49,6 @@ def no_work(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Path:
         "baselines.run",
         "baselines.reproduce",
         "baselines.sweep",
-        "baselines.experiments",
     ):
         try:
             module = importlib.import_module(name)

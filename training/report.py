@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.experiments import plot_neighbor_counts
+from baselines.plots import plot_neighbor_counts
 from swarm_env.episode import EpisodeRecord
 from swarm_env.render import save_figure
 from training.harness import METRICS, EvaluationResults, MetricSpec, MetricSummary
