@@ -1,7 +1,9 @@
-"""Unit tests of the rule controller (baselines/lee_chong.py) on hand-built observations.
+"""Unit tests of the rule controller (the package baselines/lee_chong) on hand-built input.
 
-Every observation here is built by ``make_obs`` from world-frame positions, exactly as the
-environment lays it out (``FlockingParams.layout``), so no test needs the environment.
+The rules are tested through the kernels the policy itself runs (complex points in the frame
+of the area direction); the helpers below only convert the tests' real (x, y) points. Every
+observation is built by ``make_obs`` from world-frame positions, exactly as the environment
+lays it out (``FlockingParams.layout``), so no test needs the environment.
 """
 
 from __future__ import annotations
@@ -20,14 +22,22 @@ from baselines.lee_chong import (
     PARTITION,
     UNIFICATION,
     VIRTUAL,
+    ControllerChoices,
     LeeChongPolicy,
     detects_other_swarm,
-    find_passageways,
-    maintenance,
-    phi_interaction,
-    sector_rule,
-    unification,
 )
+from baselines.lee_chong.algorithm1 import phi_interaction
+from baselines.lee_chong.geometry import (
+    EPS,
+    NeighborFrame,
+    as_complex,
+    as_points,
+    neighbor_frame,
+    unit_directions,
+)
+from baselines.lee_chong.maintenance import Triangle, sector_rule
+from baselines.lee_chong.partition import Passageways, find_passageways
+from baselines.lee_chong.unification import Unification, other_swarm_slots, unification_rule
 from swarm_env.params import FlockingParams
 
 SQ3 = math.sqrt(3.0)
@@ -84,6 +94,67 @@ def hex_patch(radius: float = 3.6) -> np.ndarray:
     return p[np.linalg.norm(p, axis=1) <= radius]
 
 
+def directions(direction: object, n: int) -> np.ndarray:
+    """(2,) or (N, 2) real directions -> (N,) complex unit directions, as the policy has G."""
+    d = np.broadcast_to(np.asarray(direction, dtype=float), (n, 2))
+    return unit_directions(as_complex(d))
+
+
+def frame_of(
+    neighbors: np.ndarray, mask: object, direction: object, d_u: float = 1.0
+) -> tuple[NeighborFrame, np.ndarray]:
+    """The kernels' input from real (N, K, 2) neighbours, (N, K) mask and a direction: the
+    frame of that direction, and the (N,) complex direction (for turning results back)."""
+    nb = np.asarray(neighbors, dtype=float)
+    d = directions(direction, len(nb))
+    visible = np.asarray(mask) > 0.5
+    return neighbor_frame(as_complex(nb), visible, d, EPS * d_u), d
+
+
+def phi(
+    p_s1: object, p_s2: object, p_i: object = (0.0, 0.0), d_u: float = 1.0, fallback=(1.0, 0.0)
+) -> np.ndarray:
+    """ALGORITHM-1 on real (..., 2) points (the kernel takes complex ones)."""
+    s1, s2, pi, fb = np.broadcast_arrays(
+        *(np.asarray(a, dtype=float) for a in (p_s1, p_s2, p_i, fallback))
+    )
+    return as_points(
+        phi_interaction(as_complex(s1), as_complex(s2), as_complex(pi), d_u, as_complex(fb))
+    )
+
+
+def sector(
+    neighbors: np.ndarray, mask: object, direction: object, half_angle: float
+) -> tuple[Triangle, np.ndarray]:
+    """``sector_rule`` with d_u = 1, d_v = 1.2; the triangle, and its target in the robot
+    frame (real)."""
+    frame, d = frame_of(neighbors, mask, direction)
+    tri = sector_rule(frame, half_angle, 1.0, 1.2)
+    return tri, as_points(tri.target * d)
+
+
+def passageways(lidar: np.ndarray, goal: object = (1.0, 0.0)) -> Passageways:
+    """``find_passageways`` with the policy's default forward field and free fraction."""
+    r = np.asarray(lidar, dtype=float)
+    return find_passageways(r, directions(goal, len(r)), SB, math.pi / 2, 1.0)
+
+
+def favourite(pw: Passageways, robot: int) -> int:
+    """The index of ``robot``'s favourite passageway (it must have an obstacle ahead)."""
+    (i,) = np.flatnonzero(pw.ahead_rows == robot)
+    assert pw.found[i]
+    return int(pw.favourite[i])
+
+
+def unify(
+    neighbors: np.ndarray, mask: object, goal: object, half_angle: float
+) -> tuple[Unification, np.ndarray]:
+    """``unification_rule`` with the default tolerances; the result, and the (N,) complex
+    G (its points are in the goal frame)."""
+    frame, g = frame_of(neighbors, mask, goal)
+    return unification_rule(frame, half_angle, 1.0, 0.3, math.radians(15.0), None), g
+
+
 def policy(**choices: object) -> LeeChongPolicy:
     return LeeChongPolicy(params=PARAMS, **choices)
 
@@ -105,35 +176,35 @@ def lyapunov(p: np.ndarray) -> float:
 def test_phi_equilateral_configuration_is_a_fixed_point(theta: float) -> None:
     tri = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, SQ3 / 2]]) @ rot(theta).T + [2.0, -1.0]
     for i in range(3):
-        target = phi_interaction(tri[(i + 1) % 3], tri[(i + 2) % 3], tri[i])
+        target = phi(tri[(i + 1) % 3], tri[(i + 2) % 3], tri[i])
         np.testing.assert_allclose(target, tri[i], atol=1e-12)
 
 
 def test_phi_picks_the_normal_on_p_i_side() -> None:
     s1, s2 = np.array([-0.5, 1.0]), np.array([0.5, 1.0])
     # Robot below the line y = 1: the target is the apex below, at height √3/2·d_u.
-    below = phi_interaction(s1, s2, [0.0, -3.0])
-    above = phi_interaction(s1, s2, [0.0, 5.0])
+    below = phi(s1, s2, [0.0, -3.0])
+    above = phi(s1, s2, [0.0, 5.0])
     fixed_below = np.array([0.0, 1.0 - SQ3 / 2])
     # The centroid moves with p_i, so test the direction: each target is on p_i's side.
     assert below[1] < 1.0 < above[1]
-    np.testing.assert_allclose(phi_interaction(s1, s2, fixed_below), fixed_below, atol=1e-12)
+    np.testing.assert_allclose(phi(s1, s2, fixed_below), fixed_below, atol=1e-12)
     # The fixed point for fixed neighbours is the isosceles apex at height √3/2 d_u, whatever
     # |p_s1 - p_s2| is (paper §3: "each robot attempts to form an isosceles triangle").
     wide1, wide2 = np.array([-1.0, 0.0]), np.array([1.0, 0.0])
     apex = np.array([0.0, SQ3 / 2])
-    np.testing.assert_allclose(phi_interaction(wide1, wide2, apex), apex, atol=1e-12)
+    np.testing.assert_allclose(phi(wide1, wide2, apex), apex, atol=1e-12)
 
 
 def test_phi_vectorised_and_scales_with_d_u() -> None:
     rng = np.random.default_rng(0)
     s1, s2, pi = rng.normal(size=(3, 50, 2))
-    batch = phi_interaction(s1, s2, pi, d_u=2.0)
-    one = np.array([phi_interaction(a, b, c, d_u=2.0) for a, b, c in zip(s1, s2, pi)])
+    batch = phi(s1, s2, pi, d_u=2.0)
+    one = np.array([phi(a, b, c, d_u=2.0) for a, b, c in zip(s1, s2, pi)])
     np.testing.assert_allclose(batch, one)
     # Equilateral of side 2 is the fixed point for d_u = 2.
     tri = 2.0 * np.array([[0.0, 0.0], [1.0, 0.0], [0.5, SQ3 / 2]])
-    np.testing.assert_allclose(phi_interaction(tri[1], tri[2], tri[0], d_u=2.0), tri[0], atol=1e-12)
+    np.testing.assert_allclose(phi(tri[1], tri[2], tri[0], d_u=2.0), tri[0], atol=1e-12)
 
 
 @pytest.mark.parametrize("capped", [False, True])
@@ -153,7 +224,7 @@ def test_three_robots_converge_to_equilateral_and_lyapunov_decreases(capped: boo
                 break
         values = [lyapunov(p)]
         for _ in range(300):
-            step = phi_interaction(p[[1, 2, 0]], p[[2, 0, 1]], p) - p  # synchronous
+            step = phi(p[[1, 2, 0]], p[[2, 0, 1]], p) - p  # synchronous
             if capped:
                 norm = np.linalg.norm(step, axis=1, keepdims=True)
                 step = step / np.maximum(norm / PARAMS.max_step, 1.0)
@@ -167,13 +238,13 @@ def test_three_robots_converge_to_equilateral_and_lyapunov_decreases(capped: boo
 
 def test_phi_degenerate_inputs_are_finite() -> None:
     # Collinear: p_i on the line; the paper's literal normal (+π/2 from p_s1→p_s2) is used.
-    t = phi_interaction([1.0, 0.0], [2.0, 0.0], [0.0, 0.0])
+    t = phi([1.0, 0.0], [2.0, 0.0], [0.0, 0.0])
     np.testing.assert_allclose(t, [1.0, 1 / SQ3])
     # s1 = s2: the normal points from them to p_i.
-    t = phi_interaction([1.0, 0.0], [1.0, 0.0], [0.0, 0.0])
+    t = phi([1.0, 0.0], [1.0, 0.0], [0.0, 0.0])
     np.testing.assert_allclose(t, [2 / 3 - 1 / SQ3, 0.0])
     # All three coincide: the fallback direction.
-    t = phi_interaction([0.0, 0.0], [0.0, 0.0], [0.0, 0.0], fallback=[0.0, 1.0])
+    t = phi([0.0, 0.0], [0.0, 0.0], [0.0, 0.0], fallback=[0.0, 1.0])
     np.testing.assert_allclose(t, [0.0, 1 / SQ3])
 
 
@@ -188,37 +259,37 @@ def test_maintenance_s1_is_nearest_in_goal_area_and_s2_shortest_path() -> None:
             [0.5, -0.9],  # -61°, outside A(G); path 1.06 + 1.03 = 2.09: s2 (shortest)
         ]
     )
-    tri = maintenance(nb[None], np.ones((1, 5)), [1.0, 0.0], half_angle=math.radians(60))
+    tri, target = sector(nb[None], np.ones((1, 5)), [1.0, 0.0], math.radians(60))
     assert tri.s1[0] == 2 and tri.s2[0] == 4
-    np.testing.assert_allclose(tri.target[0], phi_interaction(nb[2], nb[4]))
+    np.testing.assert_allclose(target[0], phi(nb[2], nb[4]))
 
 
 def test_maintenance_without_robot_in_goal_area_uses_virtual_point() -> None:
     nb = np.array([[0.0, 1.0], [-0.9, 0.5], [0.0, -1.1], [-1.0, -1.0]])
-    tri = maintenance(nb[None], np.ones((1, 4)), [1.0, 0.0], half_angle=math.radians(60))
+    tri, target = sector(nb[None], np.ones((1, 4)), [1.0, 0.0], math.radians(60))
     assert tri.s1[0] == VIRTUAL
-    np.testing.assert_allclose(tri.p_s1[0], [1.2, 0.0])
+    np.testing.assert_allclose(as_points(tri.p_s1)[0], [1.2, 0.0])
     # s2 minimises |p_v - q| + |q|: (0, 1) gives 1.562 + 1 = 2.562, (0, -1.1) gives 2.728.
     assert tri.s2[0] == 0
-    # The front robot advances only a few hundredths of d_u (DESIGN.md, controller.md).
-    assert 0.0 < tri.target[0, 0] < 0.05
+    # The front robot advances only a few hundredths of d_u (docs/controller.md, §2).
+    assert 0.0 < target[0, 0] < 0.05
 
 
 def test_goal_area_half_angle_decides_membership() -> None:
     nb = np.array([[1.0, 1.0]])  # 45° from G
-    wide = maintenance(nb[None], np.ones((1, 1)), [1.0, 0.0], half_angle=math.radians(50))
-    narrow = maintenance(nb[None], np.ones((1, 1)), [1.0, 0.0], half_angle=math.radians(40))
+    wide, _ = sector(nb[None], np.ones((1, 1)), [1.0, 0.0], math.radians(50))
+    narrow, _ = sector(nb[None], np.ones((1, 1)), [1.0, 0.0], math.radians(40))
     assert wide.s1[0] == 0 and wide.s2[0] == VIRTUAL  # a lone s1 is completed by p_v
     assert narrow.s1[0] == VIRTUAL and narrow.s2[0] == 0
 
 
 def test_sector_rule_follows_its_direction_and_masks_unused_slots() -> None:
     nb = np.array([[0.0, 1.0], [0.0, -1.0], [5.0, 5.0]])  # slot 2 unused (mask 0)
-    tri = sector_rule(nb[None], [[1, 1, 0]], [0.0, 1.0], half_angle=math.radians(30))
+    tri, _ = sector(nb[None], [[1, 1, 0]], [0.0, 1.0], math.radians(30))
     assert tri.s1[0] == 0 and tri.s2[0] == 1
-    nobody = sector_rule(nb[None], [[0, 0, 0]], [0.0, 1.0], half_angle=math.radians(30))
+    nobody, target = sector(nb[None], [[0, 0, 0]], [0.0, 1.0], math.radians(30))
     assert nobody.s1[0] == VIRTUAL and nobody.s2[0] == NO_ROBOT
-    np.testing.assert_allclose(nobody.target[0], [0.0, 1.2])
+    np.testing.assert_allclose(target[0], [0.0, 1.2])
 
 
 # ---- partition (§4.2) ------------------------------------------------------------------------
@@ -232,72 +303,70 @@ def ring(blocked: dict[int, float]) -> np.ndarray:
 def test_passageway_between_two_obstacles() -> None:
     # Hits at range 2 on rays -8..-3 and 3..8 (|angle| 33.75°..90°); rays -2..2 free.
     lidar = ring({k: 2.0 for k in [*range(-8, -2), *range(3, 9)]})
-    pw = find_passageways(lidar[None], [1.0, 0.0], sensing_radius=SB)
-    assert pw.obstacle_ahead[0] and pw.found[0]
-    assert len(pw.gap_robot) == 1
+    pw = passageways(lidar[None])
+    assert pw.obstacle_ahead[0]
+    assert len(pw.owner) == 1
+    best = favourite(pw, 0)
     half = 3 * RAY
-    np.testing.assert_allclose(pw.width[0], 4 * math.sin(half))
-    np.testing.assert_allclose(pw.distance[0], 2 * math.cos(half))
-    np.testing.assert_allclose(pw.magnitude[0], 2 * math.tan(half))
-    np.testing.assert_allclose(pw.direction[0], [1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(pw.width[best], 4 * math.sin(half))
+    np.testing.assert_allclose(pw.distance[best], 2 * math.cos(half))
+    np.testing.assert_allclose(pw.magnitude[best], 2 * math.tan(half))
+    np.testing.assert_allclose(as_points(pw.direction)[0], [1.0, 0.0], atol=1e-12)
 
 
 def test_passageway_between_obstacle_and_sensing_edge() -> None:
     # An obstacle only on the right (rays -8..-1 at 1.5): the gap runs from the hit on ray -1
     # to the SB edge on ray 8 (90°), the edge of the forward field.
     lidar = ring({k: 1.5 for k in range(-8, 0)})
-    pw = find_passageways(lidar[None], [1.0, 0.0], sensing_radius=SB)
+    pw = passageways(lidar[None])
     right = 1.5 * np.array([math.cos(-RAY), math.sin(-RAY)])
     left = np.array([0.0, SB])
-    np.testing.assert_allclose(pw.width[0], np.linalg.norm(left - right))
+    np.testing.assert_allclose(pw.width[favourite(pw, 0)], np.linalg.norm(left - right))
     center = (left + right) / 2
-    np.testing.assert_allclose(pw.direction[0], center / np.linalg.norm(center))
+    np.testing.assert_allclose(as_points(pw.direction)[0], center / np.linalg.norm(center))
 
 
 def test_favourite_passageway_maximises_width_over_distance() -> None:
     # Two gaps: a narrow one ahead-right (rays -3..-2 free) and a wide one ahead-left (2..6).
     blocked = {k: 2.5 for k in range(-8, 9) if not (-3 <= k <= -2 or 2 <= k <= 6)}
-    pw = find_passageways(ring(blocked)[None], [1.0, 0.0], sensing_radius=SB)
-    assert len(pw.gap_robot) == 2
-    best = np.argmax(pw.gap_magnitude)
-    np.testing.assert_allclose(pw.magnitude[0], pw.gap_magnitude[best])
-    assert pw.direction[0, 1] > 0  # the wide gap, on the left
+    pw = passageways(ring(blocked)[None])
+    assert len(pw.owner) == 2
+    assert favourite(pw, 0) == np.argmax(pw.magnitude)
+    assert pw.direction[0].imag > 0  # the wide gap, on the left
     # A rotated ring with a rotated G gives the rotated answer.
     m = 5
-    pw2 = find_passageways(
-        np.roll(ring(blocked), m)[None], [math.cos(m * RAY), math.sin(m * RAY)], sensing_radius=SB
+    pw2 = passageways(np.roll(ring(blocked), m)[None], [math.cos(m * RAY), math.sin(m * RAY)])
+    np.testing.assert_allclose(
+        as_points(pw2.direction)[0], rot(m * RAY) @ as_points(pw.direction)[0], atol=1e-12
     )
-    np.testing.assert_allclose(pw2.direction[0], rot(m * RAY) @ pw.direction[0], atol=1e-12)
     np.testing.assert_allclose(pw2.magnitude, pw.magnitude)
 
 
 def test_no_obstacle_no_partition_and_wall_ahead_turns_aside() -> None:
-    clear = find_passageways(np.full((1, L), SB), [1.0, 0.0], sensing_radius=SB)
-    assert not clear.obstacle_ahead[0] and not clear.found[0]
-    np.testing.assert_allclose(clear.direction[0], [1.0, 0.0])
+    clear = passageways(np.full((1, L), SB))
+    assert not clear.obstacle_ahead[0] and len(clear.ahead_rows) == 0
+    np.testing.assert_allclose(as_points(clear.direction)[0], [1.0, 0.0])
     # Behind-only obstacles do not count as "ahead".
-    behind = find_passageways(ring({16: 0.5, 15: 0.5})[None], [1.0, 0.0], sensing_radius=SB)
+    behind = passageways(ring({16: 0.5, 15: 0.5})[None])
     assert not behind.obstacle_ahead[0]
     # A wall across the whole forward field (rays -8..8 at 1.0): the ring is searched and
     # the favourite lies behind the wall's ends, on the back half.
-    wall = find_passageways(
-        ring({k: 1.0 / max(math.cos(k * RAY), 0.3) for k in range(-8, 9)})[None],
-        [1.0, 0.0],
-        sensing_radius=SB,
-    )
-    assert wall.obstacle_ahead[0] and wall.found[0]
-    assert wall.direction[0, 0] < 0.0
+    wall = passageways(ring({k: 1.0 / max(math.cos(k * RAY), 0.3) for k in range(-8, 9)})[None])
+    assert wall.obstacle_ahead[0]
+    favourite(wall, 0)  # found one
+    assert wall.direction[0].real < 0.0
 
 
 def test_passageways_with_touching_obstacle_are_finite() -> None:
     lidar = np.stack(
         [ring({0: 0.0, 1: 0.0, -1: 0.0}), np.zeros(L), ring({k: 0.0 for k in range(9)})]
     )
-    pw = find_passageways(lidar, [1.0, 0.0], sensing_radius=SB)
-    for arr in (pw.direction, pw.magnitude, pw.width, pw.distance, pw.gap_magnitude):
+    pw = passageways(lidar)
+    assert pw.obstacle_ahead.all()
+    for arr in (pw.direction, pw.magnitude, pw.width, pw.distance, pw.center):
         assert np.all(np.isfinite(arr))
-    np.testing.assert_allclose(np.linalg.norm(pw.direction, axis=1), 1.0)
-    assert not pw.found[1]  # enclosed: no passageway at all
+    np.testing.assert_allclose(np.abs(pw.direction), 1.0)
+    assert not pw.found[pw.ahead_rows == 1].any()  # enclosed: no passageway at all
 
 
 # ---- unification (§4.3) ----------------------------------------------------------------------
@@ -314,18 +383,20 @@ def boundary_robot_scene(side: float) -> tuple[np.ndarray, np.ndarray]:
 def test_unification_picks_arc_end_toward_other_swarm(side: float) -> None:
     own, other = boundary_robot_scene(side)
     nb = np.concatenate([own, other])
-    u = unification(nb[None], np.ones((1, 5)), [0.0, 1.0], half_angle=math.radians(60))
+    u, g = unify(nb[None], np.ones((1, 5)), [0.0, 1.0], math.radians(60))
     assert u.ok[0]
-    np.testing.assert_allclose(u.p_ref[0], [0.0, 1.0], atol=1e-12)
-    assert u.du_mask[0].tolist() == [True, True, True, True, False]
+    np.testing.assert_allclose(nb[u.ref[0]], [0.0, 1.0], atol=1e-12)
+    assert u.du_members[0].tolist() == [True, True, True, True, False]
     # The other swarm is on the right (side +1): walking clockwise from p_ref finds nothing
     # (p_rn = p_ref), walking counter-clockwise reaches the robot straight behind (p_ln).
-    arc_end_cw, arc_end_ccw = (u.p_rn[0], u.p_ln[0]) if side > 0 else (u.p_ln[0], u.p_rn[0])
-    np.testing.assert_allclose(arc_end_cw, [0.0, 1.0], atol=1e-12)
-    np.testing.assert_allclose(arc_end_ccw, [0.0, -1.0], atol=1e-12)
+    arc_end_cw, arc_end_ccw = (u.rn[0], u.ln[0]) if side > 0 else (u.ln[0], u.rn[0])
+    np.testing.assert_allclose(nb[arc_end_cw], [0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(nb[arc_end_ccw], [0.0, -1.0], atol=1e-12)
     assert u.triangle.s1[0] == 4
-    np.testing.assert_allclose(u.triangle.p_s2[0], [0.0, 1.0], atol=1e-12)  # shorter path
-    np.testing.assert_allclose(u.triangle.target[0], phi_interaction(other[0], [0.0, 1.0]))
+    p_s2 = as_points(u.triangle.p_s2 * g)[0]
+    np.testing.assert_allclose(p_s2, [0.0, 1.0], atol=1e-12)  # the shorter path
+    target = as_points(u.triangle.target * g)[0]
+    np.testing.assert_allclose(target, phi(other[0], [0.0, 1.0]))
 
 
 def test_unification_on_hexagon_patch_edge() -> None:
@@ -339,20 +410,21 @@ def test_unification_on_hexagon_patch_edge() -> None:
     layout = PARAMS.layout
     nb = row[layout.neighbors].reshape(-1, 2)[None].astype(float)
     mask = row[layout.neighbor_mask][None]
+    # The public form on real arrays (as scripts/numba_probe.py calls it).
     seen, which = detects_other_swarm(nb, mask, link_distance=PARAMS.link_distance)
     assert seen[0]
     assert np.all(nb[0, which[0], 0] > 1.0)  # exactly the other patch's robots
     assert which[0].sum() == 3  # its three robots within SB
-    u = unification(nb, mask, row[layout.goal][None], half_angle=math.radians(95))
+    u, g = unify(nb, mask, row[layout.goal][None], math.radians(95))
     assert u.ok[0]
     # p_ref is straight ahead; nothing lies 60° clockwise of it (p_rn = p_ref); walking
     # counter-clockwise through 150° and 210° ends straight behind (p_ln).
-    np.testing.assert_allclose(u.p_ref[0], [0.0, 1.0], atol=1e-6)
-    np.testing.assert_allclose(u.p_rn[0], [0.0, 1.0], atol=1e-6)
-    np.testing.assert_allclose(u.p_ln[0], [0.0, -1.0], atol=1e-6)
+    np.testing.assert_allclose(nb[0, u.ref[0]], [0.0, 1.0], atol=1e-6)
+    np.testing.assert_allclose(nb[0, u.rn[0]], [0.0, 1.0], atol=1e-6)
+    np.testing.assert_allclose(nb[0, u.ln[0]], [0.0, -1.0], atol=1e-6)
     # A(U) = the part of A(G) right of p_ref: s1 is the other patch's nearest robot there.
-    np.testing.assert_allclose(u.triangle.p_s1[0], [2.5 - SQ3 / 2, 1.5], atol=1e-6)
-    np.testing.assert_allclose(u.triangle.p_s2[0], [0.0, 1.0], atol=1e-6)  # p_rn: shorter
+    np.testing.assert_allclose(as_points(u.triangle.p_s1 * g)[0], [2.5 - SQ3 / 2, 1.5], atol=1e-6)
+    np.testing.assert_allclose(as_points(u.triangle.p_s2 * g)[0], [0.0, 1.0], atol=1e-6)
     pol = policy()
     pol.act(row[None])
     assert pol.last_behavior[0] == UNIFICATION
@@ -360,22 +432,27 @@ def test_unification_on_hexagon_patch_edge() -> None:
 
 def test_unification_does_not_apply_inside_a_full_hexagon() -> None:
     nb = hex_patch(1.1)
-    u = unification(nb[None], np.ones((1, len(nb))), [0.0, 1.0], half_angle=math.radians(60))
+    u, _ = unify(nb[None], np.ones((1, len(nb))), [0.0, 1.0], math.radians(60))
     assert not u.ok[0]
 
 
-def test_detects_other_swarm_by_link_components() -> None:
+def test_other_swarm_is_found_by_link_components() -> None:
     own = np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]])  # a chain: connected through links
     far = np.array([[0.0, 3.0], [0.5, 3.2]])  # 3 d_u away from everything
-    nb = np.concatenate([own, far])[None]
-    seen, other = detects_other_swarm(nb, np.ones((1, 5)), link_distance=PARAMS.link_distance)
+    nb = as_complex(np.concatenate([own, far])[None])
+    visible = np.ones((1, 5), dtype=bool)
+    seen, other = other_swarm_slots(nb, visible, PARAMS.link_distance, 1)
     assert seen[0] and other[0].tolist() == [False, False, False, True, True]
-    seen3, _ = detects_other_swarm(
-        nb, np.ones((1, 5)), link_distance=PARAMS.link_distance, min_size=3
-    )
+    seen3, _ = other_swarm_slots(nb, visible, PARAMS.link_distance, 3)
     assert not seen3[0]
-    alone, _ = detects_other_swarm(own[None], np.ones((1, 3)), link_distance=PARAMS.link_distance)
+    alone, _ = other_swarm_slots(nb[:, :3], visible[:, :3], PARAMS.link_distance, 1)
     assert not alone[0]
+    # A hidden slot links nothing, even where its (stale) position would bridge the gap.
+    bridge = as_complex(np.array([[[0.0, 1.2], [0.0, 2.4], [0.5, 2.6]]]))
+    _, through = other_swarm_slots(bridge, np.ones((1, 3), dtype=bool), PARAMS.link_distance, 1)
+    assert not through[0].any()
+    _, hidden = other_swarm_slots(bridge, np.array([[False, True, True]]), PARAMS.link_distance, 1)
+    assert hidden[0].tolist() == [False, True, True]
 
 
 # ---- the policy ------------------------------------------------------------------------------
@@ -518,6 +595,11 @@ def test_drift_readings_add_motion_along_the_area_direction() -> None:
         ("navigation", "teleport"),
         ("drift", 2.0),
         ("drift", True),
+        ("drift", np.True_),
+        ("drift", "0.5"),
+        ("min_other_swarm", 2.0),
+        ("min_other_swarm", np.bool_(True)),
+        ("partition_half_angle", np.float32(np.inf)),
     ],
 )
 def test_bad_choices_raise_value_error_naming_them(name: str, value: object) -> None:
@@ -525,11 +607,48 @@ def test_bad_choices_raise_value_error_naming_them(name: str, value: object) -> 
         policy(**{name: value})
 
 
+def test_numpy_scalar_choices_are_accepted_as_python_numbers() -> None:
+    # The shared checks of swarm_env.checks: NumPy scalars are numbers (bools are not).
+    c = ControllerChoices(
+        area_half_angle=np.float32(90.0),
+        partition_half_angle=np.int64(45),
+        drift=np.float32(0.5),
+        min_other_swarm=np.int64(2),
+        link_factor=np.float64(1.25),
+    )
+    assert (c.area_half_angle, c.partition_half_angle, c.drift) == (90.0, 45.0, 0.5)
+    assert c.min_other_swarm == 2 and c.link_factor == 1.25
+    assert type(c.area_half_angle) is float and type(c.partition_half_angle) is float
+    assert type(c.drift) is float and type(c.min_other_swarm) is int
+    pol = policy(drift=np.float32(0.5), min_other_swarm=np.int64(2))
+    np.testing.assert_array_equal(
+        pol.act(scene_rows()), policy(drift=0.5, min_other_swarm=2).act(scene_rows())
+    )
+
+
+def test_unset_partition_half_angle_follows_the_goal_area() -> None:
+    assert (
+        ControllerChoices(area_half_angle=80, partition_half_angle=None).partition_half_angle
+        == 80.0
+    )
+
+
+def test_misspelt_choices_get_a_suggestion() -> None:
+    with pytest.raises(ValueError, match=r"unknown key 'drfit' \(did you mean 'drift'\?\)"):
+        policy(drfit=0.5)
+    with pytest.raises(ValueError, match=r"isolated must be one of .* \(did you mean 'stay'\?\)"):
+        policy(isolated="stya")
+    with pytest.raises(ValueError, match=r"navigation .*'drift'\?"):
+        policy(navigation="drfit")
+
+
 def test_unknown_choice_and_bad_batch_raise() -> None:
-    with pytest.raises(ValueError, match="unknown controller choice"):
+    with pytest.raises(ValueError, match="LeeChongPolicy choices: unknown key 'colour'"):
         policy(colour="red")
     with pytest.raises(ValueError, match="env or params"):
         LeeChongPolicy()
+    with pytest.raises(ValueError, match="env must be a swarm_env environment"):
+        LeeChongPolicy(object())
     with pytest.raises(ValueError, match="shape"):
         policy().act(np.zeros((3, PARAMS.obs_dim + 1)))
     # The dict API names the agent whose observation does not fit with the others.
@@ -538,9 +657,24 @@ def test_unknown_choice_and_bad_batch_raise() -> None:
         policy()(rows)
     with pytest.raises(ValueError, match="1-D array per agent"):
         policy()({"robot_0": np.zeros((1, PARAMS.obs_dim))})
-    # Right shapes but not numbers: numpy's own message, not a misleading shape complaint.
-    with pytest.raises(ValueError, match="could not convert"):
-        policy()({"robot_0": np.array(["a"] * PARAMS.obs_dim)})
+
+
+@pytest.mark.parametrize(
+    "batch",
+    [
+        np.zeros((2, PARAMS.obs_dim), dtype=complex),
+        np.zeros((2, PARAMS.obs_dim), dtype=bool),
+        np.full((2, PARAMS.obs_dim), "1.0"),
+        np.full((2, PARAMS.obs_dim), None),
+    ],
+    ids=["complex", "bool", "str", "object"],
+)
+def test_observations_that_are_not_real_numbers_are_refused(batch: np.ndarray) -> None:
+    # Not cast: a cast would drop an imaginary part, or read text as numbers, silently.
+    with pytest.raises(ValueError, match=rf"batch must hold real numbers, got dtype {batch.dtype}"):
+        policy().act(batch)
+    with pytest.raises(ValueError, match="batch must hold real numbers"):
+        policy()({"robot_0": batch[0], "robot_1": batch[1]})
 
 
 def test_frame_rotation_of_the_whole_observation_rotates_the_action() -> None:

@@ -1,0 +1,78 @@
+"""The points the paper leaves open, settled as parameters of the rule controller."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from swarm_env.checks import as_choice, as_float, as_int
+
+NAVIGATION_READINGS = ("literal", "leader_drift", "drift")
+ISOLATED_MODES = ("goal", "stay")
+
+
+@dataclass(frozen=True)
+class ControllerChoices:
+    """The open points of the paper, settled as parameters (``docs/controller.md``).
+
+    Numbers may be Python or NumPy scalars (never bools); they are stored as Python
+    ``float``/``int``. A bad value raises ``ValueError`` naming the field.
+
+    Attributes:
+        area_half_angle: half-angle of A(G) (and of A(U)), degrees, in (0, 180].
+        partition_half_angle: half-angle of A(|f|max), degrees, in (0, 180]; None: the
+            same as ``area_half_angle``.
+        forward_half_angle: half-angle of the forward field in which obstacles trigger
+            partition and passageways are sought, degrees, in (0, 180].
+        free_fraction: a lidar ray is free when its range >= free_fraction·SB, in (0, 1].
+        du_tolerance: a robot is "at d_u" (D_u of unification) when |dist − d_u| <=
+            du_tolerance·d_u, in (0, 0.5).
+        step_tolerance: slack on unification's 60° steps, degrees, in [0, 30).
+        link_factor: robots at most link_factor·d_u apart are linked when recognising
+            another swarm, > 0.
+        min_other_swarm: robots of another component needed to recognise another swarm,
+            an int >= 1.
+        isolated: what a robot that sees nobody does: "goal" (move toward p_v at full speed,
+            i.e. along G or f_max) or "stay".
+        navigation: how the swarm advances toward the goal: "literal" (p_ti only: measured,
+            the swarm stops or retreats), "leader_drift" (only robots whose s1 is the
+            virtual point add ``drift`` along their area direction: deadlocks in
+            passages) or "drift" (every robot adds it: the default).
+        drift: the added motion along G (or f_max), as a fraction of max_step, in [0, 1].
+    """
+
+    area_half_angle: float = 95.0
+    partition_half_angle: float | None = 60.0
+    forward_half_angle: float = 90.0
+    free_fraction: float = 1.0
+    du_tolerance: float = 0.3
+    step_tolerance: float = 15.0
+    link_factor: float = 0.5 * (1.0 + math.sqrt(3.0))
+    min_other_swarm: int = 3
+    isolated: str = "goal"
+    navigation: str = "drift"
+    drift: float = 0.7
+
+    def __post_init__(self) -> None:
+        def put(name: str, value: object) -> None:
+            object.__setattr__(self, name, value)  # the dataclass is frozen
+
+        put("area_half_angle", as_float("area_half_angle", self.area_half_angle, gt=0, le=180))
+        if self.partition_half_angle is None:
+            put("partition_half_angle", self.area_half_angle)
+        put(
+            "partition_half_angle",
+            as_float("partition_half_angle", self.partition_half_angle, gt=0, le=180),
+        )
+        put(
+            "forward_half_angle",
+            as_float("forward_half_angle", self.forward_half_angle, gt=0, le=180),
+        )
+        put("free_fraction", as_float("free_fraction", self.free_fraction, gt=0, le=1))
+        put("du_tolerance", as_float("du_tolerance", self.du_tolerance, gt=0, lt=0.5))
+        put("step_tolerance", as_float("step_tolerance", self.step_tolerance, ge=0, lt=30))
+        put("link_factor", as_float("link_factor", self.link_factor, gt=0))
+        put("drift", as_float("drift", self.drift, ge=0, le=1))
+        put("min_other_swarm", as_int("min_other_swarm", self.min_other_swarm, ge=1))
+        put("isolated", as_choice("isolated", self.isolated, ISOLATED_MODES))
+        put("navigation", as_choice("navigation", self.navigation, NAVIGATION_READINGS))

@@ -1,0 +1,212 @@
+"""``LeeChongPolicy``: the dispatch of paper Fig. 2 over the rules, per robot and step."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from baselines.lee_chong.choices import ControllerChoices
+from baselines.lee_chong.geometry import (
+    EPS,
+    BoolArray,
+    ComplexArray,
+    FloatArray,
+    IntArray,
+    NeighborFrame,
+    as_complex,
+    as_points,
+    neighbor_frame,
+    unit_directions,
+)
+from baselines.lee_chong.maintenance import VIRTUAL, sector_rule
+from baselines.lee_chong.partition import find_passageways
+from baselines.lee_chong.unification import other_swarm_slots, unification_rule
+from swarm_env.checks import check_known
+from swarm_env.params import FlockingParams, ObservationLayout
+
+BEHAVIORS: tuple[str, ...] = ("maintenance", "partition", "unification", "isolated")
+"""Names of the behaviour codes in ``LeeChongPolicy.last_behavior`` (index = code)."""
+MAINTENANCE, PARTITION, UNIFICATION, ISOLATED = 0, 1, 2, 3
+
+_CHOICE_NAMES = tuple(f.name for f in dataclasses.fields(ControllerChoices))
+
+
+class LeeChongPolicy:
+    """The paper's rule controller as a policy: observation in, action out, per robot.
+
+    Reads ``d_u``, SB, ``d_v``, ``max_step`` and the observation layout from
+    ``env.unwrapped.params`` (or ``params=``); keyword ``choices`` are the fields of
+    ``ControllerChoices`` (validated: a bad value or an unknown name raises ``ValueError``
+    naming it).
+
+    ``act(batch)`` maps (N, obs_dim) observations to (N, 2) float32 actions in each robot's
+    frame: (p_ti − p_i)/max_step, norm capped at 1. ``__call__`` does the same on the
+    PettingZoo dicts. After each call ``last_behavior`` holds the (N,) int8 behaviour codes
+    (index into ``BEHAVIORS``, also ``policy.behaviors``). The policy has no state between
+    calls besides that record.
+
+    Example:
+        >>> env = flocking_v0.parallel_env(scenario="fig7")
+        >>> policy = LeeChongPolicy(env)
+        >>> obs, _ = env.reset(seed=0)
+        >>> obs, *_ = env.step(policy(obs))
+    """
+
+    behaviors: tuple[str, ...] = BEHAVIORS
+
+    def __init__(
+        self, env: Any = None, *, params: FlockingParams | None = None, **choices: Any
+    ) -> None:
+        if params is None:
+            if env is None:
+                raise ValueError("LeeChongPolicy needs an env or params=")
+            params = getattr(getattr(env, "unwrapped", None), "params", None)
+            if params is None:
+                raise ValueError(
+                    "env must be a swarm_env environment (with env.unwrapped.params), "
+                    f"got {type(env).__name__}"
+                )
+        if not isinstance(params, FlockingParams):
+            raise ValueError(f"params must be a FlockingParams, got {type(params).__name__}")
+        check_known("LeeChongPolicy choices", choices, _CHOICE_NAMES)
+        self.params = params
+        self.choices = ControllerChoices(**choices)
+        self.layout: ObservationLayout = params.layout
+        self.last_behavior = np.zeros(0, dtype=np.int8)
+
+    def targets(self, batch: ArrayLike) -> tuple[FloatArray, NDArray[np.int8]]:
+        """Each robot's target p_ti (robot frame, (N, 2)) and its behaviour code (N,)."""
+        obs = self._observations(batch)
+        params, choices, layout = self.params, self.choices, self.layout
+        n = len(obs)
+        neighbors = as_complex(obs[:, layout.neighbors].reshape(n, -1, 2))
+        visible = obs[:, layout.neighbor_mask] > 0.5
+        goal = unit_directions(as_complex(obs[:, layout.goal]))
+        passageways = find_passageways(
+            obs[:, layout.lidar],
+            # G normalised a second time, which changes its last bit for about a third of
+            # the float32 directions: kept so the policy's results stay bit-identical to
+            # those of earlier versions (all frames of this step are built on it).
+            unit_directions(goal),
+            float(params.sensing_radius),
+            math.radians(choices.forward_half_angle),
+            choices.free_fraction,
+        )
+        obstacle_ahead = passageways.obstacle_ahead
+        # The area direction: f_max for robots that see an obstacle ahead, else G (Fig. 2).
+        direction = passageways.direction
+        frame = neighbor_frame(neighbors, visible, direction, EPS * params.d_u)
+        assert choices.partition_half_angle is not None  # filled in by ControllerChoices
+        half_angles = np.where(
+            obstacle_ahead,
+            math.radians(choices.partition_half_angle),
+            math.radians(choices.area_half_angle),
+        )
+        triangle = sector_rule(frame, half_angles, params.d_u, params.d_v)
+        target = triangle.target * direction
+        has_robot = visible.any(axis=1)
+        codes = np.where(obstacle_ahead, PARTITION, MAINTENANCE).astype(np.int8)
+
+        # Unification only where no obstacle is seen and another swarm is (Fig. 2).
+        unified, unified_target = self._unify(
+            neighbors, visible, frame, ~obstacle_ahead & has_robot
+        )
+        target[unified] = unified_target * goal[unified]
+        codes[unified] = UNIFICATION
+
+        if choices.navigation != "literal" and choices.drift > 0:
+            # §2 "maintenance while navigating toward a goal": a common advance along the
+            # area direction (docs/controller.md, "How the swarm navigates").
+            pushed = (
+                has_robot if choices.navigation == "drift" else has_robot & (triangle.s1 == VIRTUAL)
+            )
+            target = target + np.where(pushed, (choices.drift * params.max_step) * direction, 0.0)
+
+        isolated = ~has_robot
+        codes[isolated] = ISOLATED
+        # An isolated robot heads for p_v (along G, or f_max near an obstacle) or stays.
+        target[isolated] = 0.0 if choices.isolated == "stay" else params.d_v * direction[isolated]
+        return as_points(target), codes
+
+    def _observations(self, batch: ArrayLike) -> FloatArray:
+        """``batch`` as (N, obs_dim) float64, or ``ValueError`` saying what is wrong."""
+        obs = np.asarray(batch)
+        # Complex, bool, string or object observations are refused, not cast: a cast would
+        # drop an imaginary part or read text as numbers silently.
+        if obs.dtype.kind not in "iuf":
+            raise ValueError(f"batch must hold real numbers, got dtype {obs.dtype}")
+        if obs.ndim != 2 or obs.shape[1] != self.layout.size:
+            raise ValueError(f"batch must have shape (N, {self.layout.size}), got {obs.shape}")
+        return obs.astype(np.float64, copy=False)
+
+    def _unify(
+        self,
+        neighbors: ComplexArray,
+        visible: BoolArray,
+        frame: NeighborFrame,
+        candidates: BoolArray,
+    ) -> tuple[IntArray, ComplexArray]:
+        """The robots among ``candidates`` that see another swarm and for which the
+        unification rule applies (§4.3), and their targets in the goal frame."""
+        params, choices = self.params, self.choices
+        rows = candidates.nonzero()[0]
+        if len(rows):
+            seen, other = other_swarm_slots(
+                neighbors[rows],
+                visible[rows],
+                choices.link_factor * params.d_u,
+                choices.min_other_swarm,
+            )
+            rows, other = rows[seen], other[seen]
+        if not len(rows):
+            return rows, np.zeros(0, dtype=np.complex128)
+        # For these robots the area direction is G, so ``frame`` is already their goal frame.
+        result = unification_rule(
+            frame.take(rows),
+            math.radians(choices.area_half_angle),
+            params.d_u,
+            choices.du_tolerance,
+            math.radians(choices.step_tolerance),
+            other,
+        )
+        return rows[result.ok], result.triangle.target[result.ok]
+
+    def act(self, batch: ArrayLike) -> NDArray[np.float32]:
+        """(N, obs_dim) observations -> (N, 2) float32 actions (fraction of max_step)."""
+        target, codes = self.targets(batch)
+        action = target / self.params.max_step
+        norm = np.hypot(action[:, 0], action[:, 1])
+        action = action / np.maximum(norm, 1.0)[:, None]
+        self.last_behavior = codes
+        return action.astype(np.float32)
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """PettingZoo observation dict -> action dict with the same keys."""
+        keys = list(observations)
+        if not keys:
+            self.last_behavior = np.zeros(0, dtype=np.int8)
+            return {}
+        # One np.array call builds the batch (np.stack of N small arrays costs several times
+        # more); ``act`` checks its dtype and converts it.
+        values = list(observations.values())
+        error: ValueError | None = None
+        try:
+            batch = np.array(values)
+        except ValueError as err:  # ragged shapes
+            error, batch = err, np.empty(0)
+        if batch.ndim != 2:
+            shapes = {k: np.shape(v) for k, v in zip(keys, values)}
+            odd = next((k for k in keys if shapes[k] != shapes[keys[0]]), None)
+            if odd is None and len(shapes[keys[0]]) == 1 and error is not None:
+                raise error  # the shapes are fine: numpy's own message says what is wrong
+            seen = f"{keys[0]} has shape {shapes[keys[0]]}"
+            if odd is not None:
+                seen += f", {odd} has shape {shapes[odd]}"
+            raise ValueError(
+                f"observations must be one 1-D array per agent, all of the same length; {seen}"
+            ) from error
+        return dict(zip(keys, self.act(batch)))
