@@ -112,7 +112,11 @@ def frame_of(
 
 
 def phi(
-    p_s1: object, p_s2: object, p_i: object = (0.0, 0.0), d_u: float = 1.0, fallback=(1.0, 0.0)
+    p_s1: object,
+    p_s2: object,
+    p_i: object = (0.0, 0.0),
+    d_u: float = 1.0,
+    fallback: object = (1.0, 0.0),
 ) -> np.ndarray:
     """ALGORITHM-1 on real (..., 2) points (the kernel takes complex ones)."""
     s1, s2, pi, fb = np.broadcast_arrays(
