@@ -240,28 +240,28 @@ def find_passageways(
 
     # Robots that see no obstacle ahead keep G; the rest is computed for the others only.
     direction = goal.copy()
-    rows = obstacle_ahead.nonzero()[0]
-    m = len(rows)
-    if not m:
+    ahead_rows = obstacle_ahead.nonzero()[0]
+    n_ahead = len(ahead_rows)
+    if not n_ahead:
         return _nothing_ahead(obstacle_ahead, direction)
-    goal_ahead = goal[rows]
-    ranges, directions = _goal_frame_rings(lidar, rows, goal_ahead, sb)
-    forward = directions.real >= cos_forward
+    goal_ahead = goal[ahead_rows]
+    ranges, ray_directions = _goal_frame_rings(lidar, ahead_rows, goal_ahead, sb)
+    forward = ray_directions.real >= cos_forward
     free = ranges >= free_fraction * sb - eps
-    owner, rank, width, center = _all_gaps(ranges, directions, forward, free, sb)
+    owner, rank, width, center = _all_gaps(ranges, ray_directions, forward, free, sb)
     distance = np.abs(center)
     magnitude = width / np.maximum(distance, eps)
-    found, favourite = _favourites(owner, rank, magnitude, center, m, n_rays)
+    found, favourite = _favourites(owner, rank, magnitude, center, n_ahead, n_rays)
     # Where nothing is found: the most open forward ray (ties: the one closest to G).
-    open_key = np.where(forward, ranges + 1e-6 * directions.real, -np.inf)
-    heading = directions[np.arange(m), open_key.argmax(axis=1)]
+    open_key = np.where(forward, ranges + 1e-6 * ray_directions.real, -np.inf)
+    heading = ray_directions[np.arange(n_ahead), open_key.argmax(axis=1)]
     if len(owner):
         heading = np.where(found, unit_or(center[favourite], heading, eps), heading)
-    direction[rows] = heading * goal_ahead
+    direction[ahead_rows] = heading * goal_ahead
     return Passageways(
         obstacle_ahead,
         direction,
-        rows,
+        ahead_rows,
         found,
         favourite,
         owner,
