@@ -16,8 +16,8 @@ kernels against the package's own functions:
   is a flood fill per robot, in float32 as the package (its link test is on complex64).
   It is given every robot's observation (all N rows), and the package side is timed through
   the public ``detects_other_swarm``, its (N, K, 2) to complex conversion included; the
-  policy itself calls the complex-number core (``_other_swarm``) on the rows that see a
-  robot and no obstacle.
+  policy itself calls the complex-number core (``unification.other_swarm_slots``) on the
+  rows that see a robot and no obstacle.
 
 Inputs: ``flocking_v0.parallel_env(n_robots=N, scenario="fig7")`` run for 100 steps with
 ``LeeChongPolicy``, for N = 10, 40, 100, 1000. The numba results must equal the package's

@@ -71,7 +71,7 @@ def test_rows_are_the_product_of_the_set_lists(tmp_path: Path) -> None:
     ("argv", "needle"),
     [
         (["--set", "nope=1"], "unknown field 'nope'"),
-        (["--set", "drift=2"], "drift must be a number in [0, 1]"),
+        (["--set", "drift=2"], "drift must be a finite number >= 0 and <= 1"),
         (["--set", "drift=fast"], "drift must be a number"),
         (["--set", "min_other_swarm=1.5"], "min_other_swarm must be an int"),
         (["--set", "navigation=walk"], "navigation must be one of"),
