@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 import warnings
 from typing import Any, ClassVar
 
@@ -11,7 +12,7 @@ from pettingzoo import ParallelEnv
 
 from swarm_env import metrics as metrics_lib
 from swarm_env.inputs import as_actions
-from swarm_env.params import FlockingParams
+from swarm_env.params import FlockingParams, params_table
 from swarm_env.rewards import TERMS
 from swarm_env.world import FlockingWorld, StepResult
 
@@ -91,15 +92,12 @@ class FlockingEnv(ParallelEnv):
     end the episode, so the agent set stays fixed, as SB3 and SuperSuit need.
 
     ## Arguments
-    Every field of ``swarm_env.params.FlockingParams`` as a keyword: ``n_robots`` (100),
-    ``d_u`` (1.0), ``sensing_radius`` (SB, 3.5·d_u), ``d_v`` (1.2·d_u), ``max_step``
-    (0.1·d_u), ``dt`` (0.1 s), ``max_cycles`` (1000), ``scenario`` ("fig7"; also "open",
-    "fig9", "corridor", or a ``Scenario``), ``activation`` ("synchronous" |
-    "asynchronous"), ``activation_prob`` (0.5), ``frame`` ("goal" | "random"),
-    ``n_neighbors`` (K = 16), ``n_lidar_rays`` (L = 32), ``safety_distance`` (0.5·d_u),
-    ``du_tolerance`` (δ = 0.1), ``reward_weights`` (dict or ``RewardWeights``),
-    ``render_mode`` (None | "human" | "rgb_array"). A bad value raises ``ValueError``, an
-    unknown keyword ``TypeError``.
+    Every field of ``swarm_env.params.FlockingParams`` as a keyword. A bad value raises
+    ``ValueError`` naming it, an unknown keyword ``TypeError``. The table is generated from
+    the fields (``swarm_env.params.params_table``), as are the README's and
+    docs/environment.md's:
+
+    {arguments}
 
     ## Version History
     * v0: initial release.
@@ -192,8 +190,8 @@ class FlockingEnv(ParallelEnv):
     def _infos(self, terms: dict[str, np.ndarray], contacts: np.ndarray) -> dict[str, dict]:
         """Per-agent infos: every reward term and the contact flag.
 
-        Written as a dict literal: 3x faster than building each dict from the term names,
-        and this runs every step for every agent. ``INFO_KEYS`` is checked against
+        Written as a dict literal, the cheapest way to build them, since this runs every
+        step for every agent. ``INFO_KEYS`` is checked against
         ``rewards.TERMS`` at import, so the two cannot drift apart.
         """
         dm, goal, contact, safety, isolation = (terms[name].tolist() for name in TERMS)
@@ -354,3 +352,9 @@ class FlockingEnv(ParallelEnv):
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
+
+
+if FlockingEnv.__doc__:  # None under python -OO
+    FlockingEnv.__doc__ = FlockingEnv.__doc__.replace(
+        "    {arguments}", textwrap.indent(params_table(FlockingParams).rstrip(), "    ")
+    )

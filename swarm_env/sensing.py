@@ -15,9 +15,8 @@ from scipy.spatial import cKDTree
 from swarm_env.obstacles import ObstacleField
 from swarm_env.params import FlockingParams
 
-# Above this many robots the O(N^2) dense search loses to a k-d tree (K = 16,
-# scripts/neighbor_crossover.py: dense 1.5x faster at 40, within 20 % either way at 48-64,
-# the tree 1.6x faster at 100; docs/performance.md).
+# Above this many robots the O(N^2) dense search loses to a k-d tree; the crossover is
+# measured by scripts/neighbor_crossover.py (figures in docs/performance.md).
 DENSE_MAX = 48
 
 

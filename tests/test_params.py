@@ -304,3 +304,13 @@ def test_params_table_lists_every_field_with_its_default() -> None:
 def test_committed_parameter_docs_are_current(capsys: pytest.CaptureFixture[str]) -> None:
     main = runpy.run_path(str(ROOT / "scripts" / "gen_param_docs.py"))["main"]
     assert main(["--check"]) == 0, capsys.readouterr().err
+
+
+def test_the_env_docstring_lists_every_parameter_from_the_generated_table() -> None:
+    from swarm_env.env import FlockingEnv
+
+    doc = FlockingEnv.__doc__ or ""
+    assert "{arguments}" not in doc
+    arguments = doc[doc.index("## Arguments") : doc.index("## Version History")]
+    for name in FlockingParams.names():
+        assert f"| `{name}` |" in arguments, name
