@@ -29,7 +29,14 @@ import numpy as np
 from baselines.commands import check_targets, distinct, env_params
 from baselines.lee_chong import LeeChongPolicy
 from baselines.plots import plot_neighbor_counts, plot_series
-from swarm_env.clitools import CommandError, Parser, nonnegative_int, output_dir, positive_int
+from swarm_env.clitools import (
+    CommandError,
+    Parser,
+    add_output_arguments,
+    nonnegative_int,
+    output_dir,
+    positive_int,
+)
 from swarm_env.episode import EpisodeRecord, run_episode, to_jsonable
 from swarm_env.params import FlockingParams
 
@@ -120,10 +127,7 @@ def reproduce_parser() -> argparse.ArgumentParser:
         default=None,
         help=f"steps per episode (default {DEFAULT_STEPS}; --quick: {QUICK_STEPS})",
     )
-    p.add_argument("--out", type=Path, default=None, help=f"output folder (default {DEFAULT_OUT})")
-    p.add_argument(
-        "--overwrite", action="store_true", help="write into --out even if it holds files"
-    )
+    add_output_arguments(p, str(DEFAULT_OUT))
     p.add_argument(
         "--quick",
         action="store_true",

@@ -25,6 +25,7 @@ from baselines.plots import plot_neighbor_counts, plot_series
 from swarm_env.clitools import (
     CommandError,
     Parser,
+    add_output_arguments,
     nonnegative_int,
     output_dir,
     positive_float,
@@ -54,10 +55,7 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-cycles", type=positive_int, default=None, help="steps (default 1000)")
     p.add_argument("--activation", default="synchronous", choices=["synchronous", "asynchronous"])
     p.add_argument("--frame", default="goal", choices=["goal", "random"])
-    p.add_argument("--out", type=Path, default=None, help="output folder (default runs/...)")
-    p.add_argument(
-        "--overwrite", action="store_true", help="write into --out even if it holds files"
-    )
+    add_output_arguments(p, "runs/run-SCENARIO-nN-seedS")
     p.add_argument("--video", default="gif", choices=["gif", "mp4", "none"])
     p.add_argument("--frame-every", type=positive_int, default=5, help="render every k-th step")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

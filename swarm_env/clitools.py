@@ -34,6 +34,21 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: {message} (see --help)\n")
 
 
+def add_output_arguments(parser: argparse.ArgumentParser, default: str) -> None:
+    """``--out`` (a folder; ``default`` says what it is when not given) and ``--overwrite``,
+    worded the same for every command that writes a folder (see ``output_dir``)."""
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help=f"output folder (default {default}); if it holds files, the next free "
+        "NAME_2, NAME_3 ... beside it, unless --overwrite",
+    )
+    parser.add_argument(
+        "--overwrite", action="store_true", help="write into --out even if it holds files"
+    )
+
+
 def _number(text: str, kind: type, what: str, ok: object) -> int | float:
     try:
         value = kind(text)

@@ -31,6 +31,7 @@ from swarm_env.checks import did_you_mean
 from swarm_env.clitools import (
     CommandError,
     Parser,
+    add_output_arguments,
     nonnegative_int,
     output_dir,
     positive_float,
@@ -396,16 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=list(PARTS),
         help="measure only these parts (default: all; 'peers' also needs --peers)",
     )
-    p.add_argument(
-        "--out",
-        type=Path,
-        default=Path("bench"),
-        help="folder for JSON/md/plot (if it holds files, the next free bench_2 ... unless "
-        "--overwrite)",
-    )
-    p.add_argument(
-        "--overwrite", action="store_true", help="write into --out even if it holds files"
-    )
+    add_output_arguments(p, "bench")
     p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     return p
 
@@ -565,7 +557,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     check_args(args)
     specs = plan_specs(args)
-    out = output_dir(args.out, overwrite=args.overwrite)
+    out = output_dir(args.out or Path("bench"), overwrite=args.overwrite)
     meta = machine_meta(args)
     out.mkdir(parents=True, exist_ok=True)
     rows = run_specs(specs, meta, out, args.peers_python)

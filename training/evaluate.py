@@ -43,6 +43,7 @@ from swarm_env.checks import did_you_mean
 from swarm_env.clitools import (
     CommandError,
     Parser,
+    add_output_arguments,
     nonnegative_int,
     output_dir,
     positive_float,
@@ -192,16 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--confidence", type=_confidence, default=0.95, help="CI level, in (0, 1)")
     p.add_argument("--ci-seed", type=nonnegative_int, default=0, help="bootstrap generator seed")
     p.add_argument("--tb-logdir", type=Path, default=None, help="plot learning curves from it")
-    p.add_argument(
-        "--out",
-        type=Path,
-        default=Path("runs/evaluate"),
-        help="output folder (default runs/evaluate; if it holds files, the next free "
-        "runs/evaluate_2, _3 ... unless --overwrite)",
-    )
-    p.add_argument(
-        "--overwrite", action="store_true", help="write into --out even if it holds files"
-    )
+    add_output_arguments(p, "runs/evaluate")
     p.add_argument("--no-plots", action="store_true", help="write tables and data only")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -243,7 +235,7 @@ def check_inputs(args: argparse.Namespace) -> Inputs:
             FlockingParams.from_kwargs(**env_kwargs, scenario=s)
     except (TypeError, ValueError) as e:
         raise CommandError(str(e)) from None
-    out = output_dir(args.out, overwrite=args.overwrite)
+    out = output_dir(args.out or Path("runs/evaluate"), overwrite=args.overwrite)
     try:
         factories = {spec: policy_from_spec(spec) for spec in args.policies}
         probe = flocking_v0.parallel_env(**env_kwargs, scenario=args.scenarios[0])
