@@ -20,9 +20,11 @@ from pathlib import Path
 import pytest
 from stable_baselines3 import PPO
 
-import training.train as train_module
+import training.trainer as trainer_module
 from swarm_env.cli import main as cli_main
-from training.train import SignalStop, can_continue_in_place
+from training.callbacks import RewardTermsCallback
+from training.run_folder import can_continue_in_place
+from training.signals import ForcedStop, SignalStop, TrainingInterrupted
 from training.vec_env import FlockingVecEnv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -238,8 +240,8 @@ def _never(*args: object, **kwargs: object) -> None:
 def test_a_bad_output_folder_is_found_before_any_work(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, where: str
 ) -> None:
-    monkeypatch.setattr(train_module, "make_model", _never)
-    monkeypatch.setattr(train_module, "make_training_env", _never)
+    monkeypatch.setattr(trainer_module, "make_model", _never)
+    monkeypatch.setattr(trainer_module, "make_training_env", _never)
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
     if where == "output-dir-is-a-file":
@@ -281,10 +283,10 @@ def test_a_second_signal_stops_at_once_and_later_ones_are_ignored() -> None:
     stop = SignalStop(armed=True)
     stop._handle(signal.SIGINT, None)
     assert stop.signum == signal.SIGINT  # recorded: learn() ends at the next step
-    with pytest.raises(train_module._ForcedStop):
+    with pytest.raises(ForcedStop):
         stop._handle(signal.SIGINT, None)
     stop._handle(signal.SIGTERM, None)  # the clean-up is not cut short
-    with pytest.raises(train_module.TrainingInterrupted) as e:
+    with pytest.raises(TrainingInterrupted) as e:
         SignalStop(armed=False)._handle(signal.SIGTERM, None)
     assert e.value.exit_code == 143 and "nothing was written" in str(e.value)
 
@@ -319,14 +321,14 @@ def test_an_interrupt_saves_a_checkpoint_and_resumes_in_place(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The signal path in this process: SIGINT arrives while training steps (no sleeps)."""
-    original = train_module.RewardTermsCallback._on_step
+    original = RewardTermsCallback._on_step
 
-    def step_then_signal(self: train_module.RewardTermsCallback) -> bool:
+    def step_then_signal(self: RewardTermsCallback) -> bool:
         if self.model.num_timesteps == 520:  # mid-rollout, past the checkpoint at 512
             os.kill(os.getpid(), signal.SIGINT)
         return original(self)
 
-    monkeypatch.setattr(train_module.RewardTermsCallback, "_on_step", step_then_signal)
+    monkeypatch.setattr(RewardTermsCallback, "_on_step", step_then_signal)
     monkeypatch.chdir(tmp_path)
     argv = [*TINY, "--total-timesteps=4096", "--checkpoint-every=512", "--output-dir=runs"]
     assert train(*argv) == 130
@@ -346,7 +348,7 @@ def test_an_interrupt_saves_a_checkpoint_and_resumes_in_place(
     assert not (run / "model.zip").exists()
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
 
-    monkeypatch.setattr(train_module.RewardTermsCallback, "_on_step", original)
+    monkeypatch.setattr(RewardTermsCallback, "_on_step", original)
     assert train("--resume", str(ckpt), "--total-timesteps=1024") == 0
     assert f"continuing the interrupted run in {run}" in capsys.readouterr().out
     done = status(run)

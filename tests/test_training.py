@@ -19,7 +19,9 @@ from swarm_env.cli import main as cli_main
 from swarm_env.rewards import TERMS
 from training.config import ConfigError, TrainConfig, load_config
 from training.supersuit_route import make_supersuit_vec_env
-from training.train import choose_run_dir, main, train
+from training.run_folder import choose_run_dir
+from training.train import main
+from training.trainer import train
 
 CONFIGS = sorted(glob.glob(str(Path(__file__).resolve().parents[1] / "configs" / "*.toml")))
 # A tiny run: 2 worlds x 4 robots, rollouts of 32 steps x 8 sub-envs = 256 timesteps.

@@ -1,0 +1,234 @@
+"""PPO with parameter sharing on ``FlockingVecEnv``, trained in a run folder.
+
+``train`` builds the model (or loads the checkpoint it resumes), then writes the run folder
+(``training.run_folder``), runs ``learn()`` and records how it ended in ``status.json``:
+"finished" with ``model.zip``; "interrupted" by SIGINT/SIGTERM with a checkpoint where it
+stopped (``TrainingInterrupted``); "failed" with the exception.
+
+Same config and seed -> the same parameters (torch runs on the CPU with ``torch_threads``
+threads, the env is seeded from ``seed``). A resumed run continues ``num_timesteps`` and the
+TensorBoard curve, but is not bit-identical to an uninterrupted run (the worlds restart
+from new episodes, seeded with ``seed + num_timesteps``).
+"""
+
+from __future__ import annotations
+
+import shlex
+import signal
+import time
+from pathlib import Path
+
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import VecMonitor
+
+from training.callbacks import (
+    CheckpointEvery,
+    ProgressBarCallback,
+    RewardTermsCallback,
+    StopOnSignal,
+)
+from training.checkpoints import first_line, load_model
+from training.config import TrainConfig
+from training.run_folder import (
+    CONFIG_FILE,
+    MODEL_FILE,
+    RunRecord,
+    atomic_write,
+    model_bytes,
+    open_run_dir,
+    resume_command,
+)
+from training.signals import ForcedStop, SignalStop, TrainingInterrupted
+from training.vec_env import FlockingVecEnv
+
+TB_NAME = "PPO"
+
+
+def make_training_env(cfg: TrainConfig, seed: int) -> VecMonitor:
+    """``FlockingVecEnv`` for ``cfg`` (world ``w`` seeded ``seed + w``) in SB3's ``VecMonitor``."""
+    return VecMonitor(FlockingVecEnv(n_worlds=cfg.n_worlds, seed=seed, **cfg.env))
+
+
+def make_model(cfg: TrainConfig, venv: VecMonitor) -> PPO:
+    """A fresh PPO (MlpPolicy, CPU) with ``cfg.ppo``; ``train`` gives it its logger."""
+    p = cfg.ppo
+    activation = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[p.activation_fn]
+    return PPO(
+        "MlpPolicy",
+        venv,
+        learning_rate=p.learning_rate,
+        n_steps=p.n_steps,
+        batch_size=p.batch_size,
+        n_epochs=p.n_epochs,
+        gamma=p.gamma,
+        gae_lambda=p.gae_lambda,
+        clip_range=p.clip_range,
+        ent_coef=p.ent_coef,
+        vf_coef=p.vf_coef,
+        max_grad_norm=p.max_grad_norm,
+        target_kl=p.target_kl or None,
+        policy_kwargs={
+            "net_arch": {"pi": list(p.net_arch), "vf": list(p.net_arch)},
+            "activation_fn": activation,
+            "log_std_init": p.log_std_init,
+        },
+        seed=cfg.seed,
+        device="cpu",
+        verbose=cfg.verbose,
+    )
+
+
+def _callbacks(
+    cfg: TrainConfig, record: RunRecord, stop: SignalStop
+) -> tuple[list[BaseCallback], StopOnSignal, ProgressBarCallback | None]:
+    stopper = StopOnSignal(stop)
+    callbacks: list[BaseCallback] = [stopper, RewardTermsCallback()]
+    if cfg.checkpoint_every > 0:
+        callbacks.append(CheckpointEvery(record, max(1, cfg.checkpoint_every // cfg.num_envs)))
+    bar = ProgressBarCallback() if cfg.progress_bar else None
+    if bar is not None:
+        callbacks.append(bar)
+    return callbacks, stopper, bar
+
+
+def _interrupted(record: RunRecord, model: PPO, signum: int) -> TrainingInterrupted:
+    """Save a checkpoint where the run stopped, mark it interrupted; the exception to raise."""
+    name = signal.Signals(signum).name
+    path = record.save_checkpoint(model)
+    command = resume_command(path)
+    record.end_session("interrupted")
+    record.write(state="interrupted", signal=name, resume_command=command)
+    return TrainingInterrupted(
+        signum,
+        f"interrupted by {name} at {model.num_timesteps} timesteps; checkpoint {path}; "
+        f"resume with: {command}",
+        path,
+    )
+
+
+def _forced(record: RunRecord, model: PPO, signum: int) -> TrainingInterrupted:
+    """A second signal: no save; point at the latest checkpoint, which resumes as a branch."""
+    name = signal.Signals(signum).name
+    ckpt = record.checkpoint
+    record.end_session("interrupted")
+    if ckpt is None:
+        record.write(state="interrupted", signal=name, timesteps=model.num_timesteps)
+        return TrainingInterrupted(
+            signum,
+            f"stopped at once by a second {name} at {model.num_timesteps} timesteps, before "
+            f"any checkpoint; start again with: swarm-env train --config "
+            f"{shlex.quote(str(record.run_dir / CONFIG_FILE))}",
+        )
+    command = resume_command(ckpt)
+    record.write(
+        state="interrupted", signal=name, timesteps=model.num_timesteps, resume_command=command
+    )
+    return TrainingInterrupted(
+        signum,
+        f"stopped at once by a second {name} at {model.num_timesteps} timesteps, without "
+        f"saving; latest checkpoint {ckpt} ({record.status['checkpoint_timesteps']} "
+        f"timesteps); resume with: {command}",
+        ckpt,
+    )
+
+
+def _learn(model: PPO, cfg: TrainConfig, record: RunRecord, stop: SignalStop) -> bool:
+    """Run ``learn()`` to ``cfg.total_timesteps``; True if it finished, False if signalled."""
+    callbacks, stopper, bar = _callbacks(cfg, record, stop)
+    outputs = ["stdout", "tensorboard"] if cfg.verbose >= 1 else ["tensorboard"]
+    # One curve per run folder, tb/PPO_1, also for a resumed run (SB3's own numbering would
+    # give a branch PPO_0 and cannot tell a branch from a continuation).
+    model.set_logger(configure(str(record.run_dir / "tb" / f"{TB_NAME}_1"), outputs))
+    try:
+        model.learn(
+            total_timesteps=cfg.total_timesteps - model.num_timesteps,
+            callback=CallbackList(callbacks),
+            log_interval=cfg.log_interval,
+            tb_log_name=TB_NAME,
+            reset_num_timesteps=False,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    return not stopper.stopped
+
+
+def train(
+    cfg: TrainConfig,
+    run_dir: Path,
+    resume: Path | None = None,
+    *,
+    in_place: bool = False,
+    replace: bool = False,
+) -> PPO:
+    """Train to ``cfg.total_timesteps`` (from ``resume``'s count if given) in ``run_dir``.
+
+    The model is built (or the checkpoint loaded and checked) before anything is written.
+    ``in_place`` continues the interrupted run of ``run_dir`` (``can_continue_in_place``);
+    ``replace`` first removes a previous run's files from ``run_dir`` (``--overwrite``).
+    ``model.zip`` is written only when training finished. On SIGINT or SIGTERM it saves a
+    checkpoint, marks the run interrupted and raises ``TrainingInterrupted``.
+    """
+    torch.set_num_threads(cfg.torch_threads)
+    with SignalStop(armed=False):
+        venv = make_training_env(cfg, cfg.seed)
+        try:
+            model = make_model(cfg, venv) if resume is None else load_model(resume, cfg, venv)
+        except BaseException:
+            venv.close()
+            raise
+    with SignalStop(armed=True) as stop:
+        try:
+            _run(model, cfg, run_dir, stop, resume, in_place, replace)
+        finally:
+            stop.hold()
+            venv.close()
+    return model
+
+
+def _run(
+    model: PPO,
+    cfg: TrainConfig,
+    run_dir: Path,
+    stop: SignalStop,
+    resume: Path | None,
+    in_place: bool,
+    replace: bool,
+) -> None:
+    """``train``'s part once the model exists: the folder, ``learn()``, how it ended."""
+    record: RunRecord | None = None
+    try:
+        open_run_dir(run_dir, cfg, replace, in_place)
+        start = model.num_timesteps
+        record = RunRecord.start(run_dir, cfg, start, resume, in_place)
+        t0 = time.perf_counter()
+        finished = _learn(model, cfg, record, stop)
+    except ForcedStop as e:
+        if record is None:
+            name = signal.Signals(e.signum).name
+            raise TrainingInterrupted(
+                e.signum, f"interrupted by {name} while making {run_dir}; nothing trained"
+            ) from None
+        raise _forced(record, model, e.signum) from None
+    except Exception as e:
+        stop.hold()
+        if record is not None:
+            record.end_session("failed")
+            record.write(state="failed", timesteps=model.num_timesteps, error=first_line(e))
+        raise
+    stop.hold()
+    if not finished:
+        assert stop.signum is not None
+        raise _interrupted(record, model, stop.signum)
+    atomic_write(run_dir / MODEL_FILE, model_bytes(model))
+    record.end_session("finished")
+    record.write(state="finished", timesteps=model.num_timesteps, model=MODEL_FILE)
+    seconds = time.perf_counter() - t0
+    done = model.num_timesteps - start
+    print(
+        f"trained {done} timesteps (now {model.num_timesteps}) in {seconds:.1f} s "
+        f"({done / max(seconds, 1e-9):,.0f} timesteps/s); saved {run_dir / MODEL_FILE}"
+    )
