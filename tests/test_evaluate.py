@@ -388,6 +388,43 @@ def test_numpy_integer_seeds_are_seeds():
     assert res.seeds == [0, 1] and all(type(s) is int for s in res.seeds)
 
 
+def test_an_interrupted_run_folder_names_its_checkpoint_and_resume_command(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], no_episodes: None
+):
+    # A run folder as swarm-env train leaves it after Ctrl-C: no model.zip, and a
+    # status.json (the keys training.run_folder.RunRecord writes) naming the checkpoint.
+    run = tmp_path / "runs" / "fig7_n4_s0"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "config.toml").write_text('[env]\nscenario = "fig7"\nn_robots = 4\n')
+    (run / "checkpoints" / "model_528_steps.zip").write_bytes(b"")
+    status = {
+        "state": "interrupted",
+        "timesteps": 528,
+        "total_timesteps": 4096,
+        "checkpoint": "checkpoints/model_528_steps.zip",
+        "checkpoint_timesteps": 528,
+        "model": None,
+        "resumed_from": None,
+        "signal": "SIGINT",
+        "resume_command": "swarm-env train --resume runs/fig7_n4_s0/checkpoints/"
+        "model_528_steps.zip",
+        "error": None,
+        "pid": 1234,
+        "updated": "2026-01-01T00:00:00Z",
+        "sessions": [{"started": "2026-01-01T00:00:00Z", "start_timesteps": 0}],
+    }
+    (run / "status.json").write_text(json.dumps(status, indent=2))
+    ckpt = run / "checkpoints" / "model_528_steps.zip"
+    out = tmp_path / "eval"
+    for spec in (f"model:{run}", f"model:{run / 'model.zip'}"):
+        assert run_cli(["--policies", spec, "--seeds", "0", "--out", str(out)]) == 2
+        assert capsys.readouterr().err.strip().splitlines() == [
+            f"swarm-env evaluate: policy {spec!r}: run {run} was interrupted at 528 timesteps "
+            f"(status.json); evaluate {ckpt} or resume it with: swarm-env train --resume {ckpt}"
+        ]
+    assert not out.exists()
+
+
 def test_module_entry_point_prints_one_line(tmp_path: Path):
     a_file = tmp_path / "taken"
     a_file.write_text("")

@@ -18,8 +18,8 @@ from swarm_env import flocking_v0
 from swarm_env.cli import main as cli_main
 from swarm_env.rewards import TERMS
 from training.config import ConfigError, TrainConfig, load_config
-from training.supersuit_route import make_supersuit_vec_env
 from training.run_folder import choose_run_dir
+from training.supersuit_route import make_supersuit_vec_env
 from training.train import main
 from training.trainer import train
 

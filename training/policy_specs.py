@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import shlex
 import tomllib
 import warnings
 from collections.abc import Callable, Mapping
@@ -25,6 +26,7 @@ import numpy as np
 from baselines.simple import RandomPolicy, ZeroPolicy
 from swarm_env.episode import Policy, PolicyFactory
 from swarm_env.params import FlockingParams
+from training.run_folder import CONFIG_FILE, MODEL_FILE, STATUS_FILE, read_status, resume_command
 
 BUILTIN_POLICIES: dict[str, str] = {
     "rules": "the paper's rule controller (baselines.LeeChongPolicy)",
@@ -32,6 +34,12 @@ BUILTIN_POLICIES: dict[str, str] = {
     "zero": "every robot stays put (action (0, 0))",
 }
 MODEL_PREFIX = "model:"
+# A run folder's states (``status.json``) that leave no model.zip, as a message says them.
+UNFINISHED = {
+    "interrupted": "was interrupted at {t} timesteps",
+    "failed": "failed at {t} timesteps",
+    "running": "was last recorded training at {t} timesteps (still running, or it died)",
+}
 
 
 class PolicyError(ValueError):
@@ -99,14 +107,35 @@ class SB3Policy:
 
 def resolve_model_path(spec: str) -> Path:
     """The model zip of a policy spec: ``model:PATH`` or ``PATH.zip``; a run folder holding
-    ``model.zip`` also works. Raises ``FileNotFoundError`` if there is no such file."""
+    ``model.zip`` also works. Raises ``FileNotFoundError`` if there is no such file; for a
+    run folder without ``model.zip``, its message says what ``status.json`` records
+    (interrupted, failed, still running) and which checkpoint to evaluate instead."""
     raw = spec[len(MODEL_PREFIX) :] if spec.startswith(MODEL_PREFIX) else spec
     path = Path(raw).expanduser()
     if path.is_dir():
-        path = path / "model.zip"
+        path = path / MODEL_FILE
     if not path.is_file():
+        unfinished = unfinished_run(path.parent) if path.name == MODEL_FILE else None
+        if unfinished:
+            raise FileNotFoundError(f"policy {spec!r}: {unfinished}")
         raise FileNotFoundError(f"policy {spec!r}: model file {str(path)!r} does not exist")
     return path
+
+
+def unfinished_run(run_dir: Path) -> str | None:
+    """Why training run ``run_dir`` has no ``model.zip``, from its ``status.json`` (written by
+    ``swarm-env train``), and what to do instead; None if it records no unfinished run."""
+    status = read_status(run_dir)
+    if status is None or status.get("state") not in UNFINISHED:
+        return None
+    how = UNFINISHED[status["state"]].format(t=status.get("timesteps"))
+    where = f"run {run_dir} {how} ({STATUS_FILE})"
+    checkpoint = status.get("checkpoint")
+    if not checkpoint:
+        again = f"swarm-env train --config {shlex.quote(str(run_dir / CONFIG_FILE))}"
+        return f"{where}, before any checkpoint; train it again with: {again}"
+    path = run_dir / str(checkpoint)
+    return f"{where}; evaluate {path} or resume it with: {resume_command(path)}"
 
 
 def read_run_config(model_path: Path) -> dict[str, Any]:
