@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import math
-import shlex
 import tomllib
 import warnings
 from collections.abc import Callable, Mapping
@@ -26,7 +25,13 @@ import numpy as np
 from baselines.simple import RandomPolicy, ZeroPolicy
 from swarm_env.episode import Policy, PolicyFactory
 from swarm_env.params import FlockingParams
-from training.run_folder import CONFIG_FILE, MODEL_FILE, STATUS_FILE, read_status, resume_command
+from training.run_folder import (
+    MODEL_FILE,
+    STATUS_FILE,
+    read_status,
+    resume_command,
+    train_again_command,
+)
 
 BUILTIN_POLICIES: dict[str, str] = {
     "rules": "the paper's rule controller (baselines.LeeChongPolicy)",
@@ -115,25 +120,27 @@ def resolve_model_path(spec: str) -> Path:
     if path.is_dir():
         path = path / MODEL_FILE
     if not path.is_file():
-        unfinished = unfinished_run(path.parent) if path.name == MODEL_FILE else None
+        unfinished = _unfinished_run(path.parent) if path.name == MODEL_FILE else None
         if unfinished:
             raise FileNotFoundError(f"policy {spec!r}: {unfinished}")
         raise FileNotFoundError(f"policy {spec!r}: model file {str(path)!r} does not exist")
     return path
 
 
-def unfinished_run(run_dir: Path) -> str | None:
+def _unfinished_run(run_dir: Path) -> str | None:
     """Why training run ``run_dir`` has no ``model.zip``, from its ``status.json`` (written by
     ``swarm-env train``), and what to do instead; None if it records no unfinished run."""
-    status = read_status(run_dir)
-    if status is None or status.get("state") not in UNFINISHED:
+    status = read_status(run_dir) or {}
+    state = status.get("state")
+    if not isinstance(state, str) or state not in UNFINISHED:
         return None
-    how = UNFINISHED[status["state"]].format(t=status.get("timesteps"))
+    how = UNFINISHED[state].format(t=status.get("timesteps"))
     where = f"run {run_dir} {how} ({STATUS_FILE})"
     checkpoint = status.get("checkpoint")
     if not checkpoint:
-        again = f"swarm-env train --config {shlex.quote(str(run_dir / CONFIG_FILE))}"
-        return f"{where}, before any checkpoint; train it again with: {again}"
+        return (
+            f"{where}, before any checkpoint; train it again with: {train_again_command(run_dir)}"
+        )
     path = run_dir / str(checkpoint)
     return f"{where}; evaluate {path} or resume it with: {resume_command(path)}"
 

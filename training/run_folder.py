@@ -73,6 +73,11 @@ def resume_command(checkpoint: Path) -> str:
     return f"swarm-env train --resume {shlex.quote(str(checkpoint))}"
 
 
+def train_again_command(run_dir: Path) -> str:
+    """The command that trains ``run_dir``'s config again from the start."""
+    return f"swarm-env train --config {shlex.quote(str(run_dir / CONFIG_FILE))}"
+
+
 def read_status(run_dir: Path) -> dict[str, Any] | None:
     """The run folder's ``status.json``, or None if it has none (or not a readable one)."""
     try:

@@ -13,7 +13,6 @@ from new episodes, seeded with ``seed + num_timesteps``).
 
 from __future__ import annotations
 
-import shlex
 import signal
 import time
 from pathlib import Path
@@ -33,13 +32,13 @@ from training.callbacks import (
 from training.checkpoints import first_line, load_model
 from training.config import TrainConfig
 from training.run_folder import (
-    CONFIG_FILE,
     MODEL_FILE,
     RunRecord,
     atomic_write,
     model_bytes,
     open_run_dir,
     resume_command,
+    train_again_command,
 )
 from training.signals import ForcedStop, SignalStop, TrainingInterrupted
 from training.vec_env import FlockingVecEnv
@@ -119,8 +118,7 @@ def _forced(record: RunRecord, model: PPO, signum: int) -> TrainingInterrupted:
         return TrainingInterrupted(
             signum,
             f"stopped at once by a second {name} at {model.num_timesteps} timesteps, before "
-            f"any checkpoint; start again with: swarm-env train --config "
-            f"{shlex.quote(str(record.run_dir / CONFIG_FILE))}",
+            f"any checkpoint; start again with: {train_again_command(record.run_dir)}",
         )
     command = resume_command(ckpt)
     record.write(
