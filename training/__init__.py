@@ -5,11 +5,16 @@ Modules (import them directly; this package imports nothing heavy on its own):
 - ``training.vec_env``: ``FlockingVecEnv``, a native SB3 ``VecEnv`` with parameter sharing.
 - ``training.supersuit_route``: the PettingZoo tutorial route through SuperSuit, fixed.
 - ``training.config``: ``TrainConfig``, loaded from TOML and flags, validated.
-- ``training.train``: ``main(argv)``, PPO on ``FlockingVecEnv`` (``swarm-env train``): run
-  folders with a ``status.json``, checkpoints, resume as continuation or branch, clean stops
-  on SIGINT/SIGTERM.
-- ``training.evaluate``: scores policies on the paper's metrics (``swarm-env evaluate``).
-- ``training.bench``, ``training.peers``: speed measurements (``swarm-env bench``).
+- ``training.train``: the ``swarm-env train`` command (PPO on ``FlockingVecEnv``), over
+  ``training.trainer`` (the env, the model and the training loop), ``training.run_folder``
+  (run folders and their ``status.json``), ``training.checkpoints`` (reading and checking
+  a checkpoint), ``training.signals`` (clean stops on SIGINT/SIGTERM) and
+  ``training.callbacks`` (reward terms, progress bar, checkpoints).
+- ``training.evaluate``: the ``swarm-env evaluate`` command, over ``training.policy_specs``
+  (a policy spec to a policy), ``training.harness`` (episodes and their statistics) and
+  ``training.report`` (tables and plots).
+- ``training.bench``, ``training.bench_report``, ``training.timing``, ``training.peers``:
+  speed measurements (``swarm-env bench``).
 
 ``import swarm_env`` never imports torch or SB3; only these modules do.
 """

@@ -176,7 +176,7 @@ def model_policy(spec: str) -> PolicyFactory:
     """The factory of a saved SB3 model (``model:PATH`` or ``PATH.zip``), loaded once.
 
     The algorithm class is read from the config beside the model (key ``algo`` or
-    ``algorithm``; default PPO, what ``training/train.py`` trains). The config's ``[env]``
+    ``algorithm``; default PPO, what ``swarm-env train`` trains). The config's ``[env]``
     table is compared with each evaluation env (``observation_mismatch``), with a warning if
     the observations differ. Raises ``FileNotFoundError`` for a missing file and
     ``ValueError`` for a file SB3 cannot load.
