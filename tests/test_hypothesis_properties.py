@@ -300,7 +300,7 @@ def test_rule_policy_permutes_with_the_robots(case: Case, random: Any) -> None:
 
 VIOLATIONS = {
     "layers": ("swarm_env/params.py", "import training.config\n"),
-    "light": ("baselines/lee_chong.py", "import torch\n"),
+    "light": ("baselines/lee_chong/policy.py", "import torch\n"),
     "world-layers": ("swarm_env/world.py", "from swarm_env import env\n"),
     "pure-world": ("swarm_env/sensing.py", "import gymnasium\n"),
 }
