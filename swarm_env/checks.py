@@ -107,7 +107,10 @@ def as_float(
     if not is_real(value):
         fail(name, allowed, value, error)
     assert isinstance(value, numbers.Real)
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an int beyond the float range
+        fail(name, allowed, value, error)
     if not math.isfinite(v) or not _in_bounds(v, gt, ge, lt, le):
         fail(name, allowed, value, error)
     return v
@@ -116,9 +119,10 @@ def as_float(
 def as_choice(
     name: str, value: object, choices: Sequence[str], error: type[Exception] = ValueError
 ) -> str:
-    """``value`` if it is one of ``choices`` (strings), else ``error`` with a suggestion."""
+    """The entry of ``choices`` equal to ``value`` (a plain ``str`` even for a NumPy string),
+    else ``error`` with a suggestion."""
     if isinstance(value, str) and value in choices:
-        return value
+        return choices[list(choices).index(value)]
     hint = did_you_mean(value, choices) if isinstance(value, str) else ""
     raise error(f"{name} must be one of {tuple(choices)}, got {value!r}{hint}")
 

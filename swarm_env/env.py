@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import textwrap
-import warnings
 from typing import Any, ClassVar
 
 import numpy as np
@@ -11,7 +10,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from swarm_env import metrics as metrics_lib
-from swarm_env.inputs import as_actions
+from swarm_env.inputs import as_actions, reset_options
 from swarm_env.params import FlockingParams, params_table
 from swarm_env.rewards import TERMS
 from swarm_env.world import FlockingWorld, StepResult
@@ -151,16 +150,8 @@ class FlockingEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
-        options = dict(options or {})
-        positions = options.pop("positions", None)
+        positions = reset_options(options)  # the rule of swarm_env.inputs, as the VecEnv's
         obs = self.world.reset(seed, positions)  # validates first: a refusal changes nothing
-        if options:
-            # Not an error: generic tools (PettingZoo's own API test among them) pass options
-            # an env may not know. But never silently: say what was ignored.
-            warnings.warn(
-                f"reset: ignoring unknown option(s) {sorted(options)}; known: ['positions']",
-                stacklevel=2,
-            )
         self.agents = list(self.possible_agents)
         if self.render_mode == "human":
             self.render()

@@ -14,6 +14,9 @@ so the same input is accepted or refused the same way through either:
   pairwise distinct and outside every obstacle (the world checks the last, as it holds the
   obstacles).
 - **A seed** is ``None`` or an integer >= 0 (Python or NumPy, not ``bool``).
+- **Reset options** are ``None`` or a mapping; its one known key is ``"positions"``.
+  Unknown keys are not an error but a warning naming them (generic tools, PettingZoo's own
+  API test among them, pass options an env may not know), through either adapter.
 
 A refused input raises ``ValueError`` with one line naming it (the robot, for an action),
 before anything changes.
@@ -26,11 +29,14 @@ values one by one.
 from __future__ import annotations
 
 import operator
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Mapping
 
 import numpy as np
 
-from swarm_env.checks import as_int
+from swarm_env.checks import as_int, did_you_mean
+
+RESET_OPTIONS = ("positions",)
 
 _REAL_KINDS = frozenset("fiu")
 _dtype_of = operator.attrgetter("dtype")
@@ -178,3 +184,24 @@ def as_seed(seed: object) -> int | None:
     if seed is None:
         return None
     return as_int("seed", seed, ge=0)
+
+
+def reset_options(options: object, where: str = "reset") -> object | None:
+    """The ``"positions"`` of reset options (``None`` if absent), by the rule above: a
+    mapping or ``None``, else ``ValueError``; unknown keys are named in a warning (``where``
+    says whose options they are)."""
+    if options is None:
+        return None
+    if not isinstance(options, Mapping):
+        raise ValueError(
+            f"{where}: options must be a dict (known keys: {list(RESET_OPTIONS)}) or None, "
+            f"got {type(options).__name__}"
+        )
+    unknown = sorted(str(k) for k in options if k not in RESET_OPTIONS)
+    if unknown:
+        hint = did_you_mean(unknown[0], RESET_OPTIONS)
+        warnings.warn(
+            f"{where}: ignoring unknown option(s) {unknown}{hint}; known: {list(RESET_OPTIONS)}",
+            stacklevel=3,
+        )
+    return options.get("positions")

@@ -48,6 +48,9 @@ COORDINATE_LIMIT_DU = 1e9
 # input, and 4096 rays (0.09° apart) resolve far more than obstacle edges need.
 MAX_NEIGHBORS = 4096
 MAX_LIDAR_RAYS = 4096
+# A cap on N that no memory could hold anyway (10^9 robots need terabytes), so that every
+# later check computes with ordinary numbers.
+MAX_ROBOTS = 10**9
 # Defaults of the lengths in units of d_u, as the paper states them (§5).
 LENGTH_DEFAULTS_DU = {"sensing_radius": 3.5, "d_v": 1.2, "max_step": 0.1, "safety_distance": 0.5}
 # The environment variable that overrides memory_limit() (a number of bytes).
@@ -193,7 +196,7 @@ class FlockingParams:
     ``int``/``float``.
 
     Attributes:
-        n_robots: number of robots N, an int >= 1; the world must fit in memory:
+        n_robots: number of robots N, an int in [1, 1e9]; the world must fit in memory:
             ``estimated_bytes`` <= ``memory_limit()`` (physical memory, or the environment
             variable ``SWARM_ENV_MEMORY_LIMIT`` in bytes).
         d_u: the uniform distance d_u of the lattice (paper §2), in [1e-6, 1e6].
@@ -268,7 +271,7 @@ class FlockingParams:
         render_mode: str | None = None,
     ) -> None:
         put = object.__setattr__
-        put(self, "n_robots", as_int("n_robots", n_robots, ge=1))
+        put(self, "n_robots", as_int("n_robots", n_robots, ge=1, le=MAX_ROBOTS))
         du = as_float("d_u", d_u, ge=D_U_MIN, le=D_U_MAX)
         put(self, "d_u", du)
         lengths = {"sensing_radius": sensing_radius, "d_v": d_v, "max_step": max_step}
@@ -282,11 +285,11 @@ class FlockingParams:
             put(self, name, length)
         put(self, "dt", as_float("dt", dt, gt=0, le=1e6))
         put(self, "max_cycles", as_int("max_cycles", max_cycles, ge=1))
-        if self.max_cycles * self.max_step > self.coordinate_limit:
+        most_cycles = math.floor(self.coordinate_limit / self.max_step)
+        if self.max_cycles > most_cycles:  # compared as ints: any int max_cycles is safe
             raise ValueError(
-                f"max_cycles must be <= {math.floor(self.coordinate_limit / self.max_step)} "
-                f"for max_step = {self.max_step:g} (max_cycles·max_step <= 1e9·d_u), "
-                f"got {max_cycles!r}"
+                f"max_cycles must be <= {most_cycles} for max_step = {self.max_step:g} "
+                f"(max_cycles·max_step <= 1e9·d_u), got {max_cycles!r}"
             )
         put(self, "activation", as_choice("activation", activation, ACTIVATIONS))
         put(self, "activation_prob", as_float("activation_prob", activation_prob, gt=0, le=1))

@@ -268,11 +268,11 @@ def test_vec_env_step_none_is_a_clear_value_error() -> None:
     venv = FlockingVecEnv(n_worlds=1, seed=0, n_robots=N, scenario="open")
     venv.reset()
     with pytest.raises(ValueError, match=r"actions must be an array of shape \(num_envs, 2\)"):
-        venv.step(None)  # type: ignore[arg-type]
+        venv.step(None)
     with pytest.raises(ValueError, match="dtype bool"):
         venv.step(np.zeros((N, 2), dtype=bool))
     with pytest.raises(ValueError, match=r"got 2 actions"):
-        venv.step([np.zeros(2)] * 2)  # type: ignore[arg-type]
+        venv.step([np.zeros(2)] * 2)
     venv.step(np.zeros((N, 2)))  # nothing was left half-done
     assert venv.get_attr("t", indices=0) == [1]
 
@@ -394,3 +394,18 @@ def test_the_world_truncates_and_then_refuses_to_step() -> None:
     env.metrics()  # the final state can still be read
     env.reset()
     assert world.step(zeros).truncated is False
+
+
+def test_both_adapters_read_reset_options_by_one_rule() -> None:
+    """A non-mapping is refused by both, naming ``options``; an unknown key is named (with
+    its closest known spelling) and ignored by both."""
+    env = flocking_v0.parallel_env(n_robots=3, scenario="open")
+    venv = FlockingVecEnv(n_worlds=1, n_robots=3, scenario="open")
+    with pytest.raises(ValueError, match="options must be a dict"):
+        env.reset(seed=0, options=[1, 2])
+    with pytest.raises(ValueError, match="options must be a dict"):
+        venv.set_options([[1, 2]])
+    with pytest.warns(UserWarning, match=r"\['position'\] \(did you mean 'positions'\?\)"):
+        env.reset(seed=0, options={"position": None})
+    with pytest.warns(UserWarning, match=r"\['position'\] \(did you mean 'positions'\?\)"):
+        venv.set_options({"position": None})

@@ -239,7 +239,7 @@ def test_estimated_bytes_follows_its_documented_formula() -> None:
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"n_robots": 10**9}, {"n_robots": 10**12}, {"n_robots": 10**7, "n_neighbors": 4096}],
+    [{"n_robots": 10**9}, {"n_robots": 10**7, "n_neighbors": 4096}],
 )
 def test_absurd_sizes_fail_fast_saying_how_much_memory_they_need(
     kwargs: dict, monkeypatch: pytest.MonkeyPatch
@@ -262,7 +262,7 @@ def test_the_memory_limit_is_physical_memory_or_the_environment_variable(
 ) -> None:
     monkeypatch.delenv(MEMORY_LIMIT_ENV, raising=False)
     with pytest.raises(ValueError, match="physical memory"):
-        FlockingParams(n_robots=10**13)  # petabytes: more than any machine has
+        FlockingParams(n_robots=10**9, n_neighbors=4096)  # ~500 TB: more than any machine has
     monkeypatch.setenv(MEMORY_LIMIT_ENV, "1e6")
     with pytest.raises(ValueError, match=MEMORY_LIMIT_ENV):
         FlockingParams(n_robots=1000)
@@ -314,3 +314,27 @@ def test_the_env_docstring_lists_every_parameter_from_the_generated_table() -> N
     arguments = doc[doc.index("## Arguments") : doc.index("## Version History")]
     for name in FlockingParams.names():
         assert f"| `{name}` |" in arguments, name
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"n_robots": 10**12}, r"n_robots must be an int >= 1 and <= 1e\+09"),
+        ({"n_robots": 10**400}, r"n_robots must be an int >= 1 and <= 1e\+09"),
+        ({"max_cycles": 10**400}, r"max_cycles must be <= 10000000000 for max_step"),
+        ({"d_u": 10**400}, r"d_u must be a finite number >= 1e-06"),
+        ({"reward_weights": {"safety": 10**400}}, r"reward_weights.safety must be a finite"),
+    ],
+)
+def test_integers_beyond_the_float_range_are_refused_in_one_line(
+    kwargs: dict, message: str
+) -> None:
+    """Python ints have no size limit: one too big for a float must be a clear ValueError,
+    not an OverflowError from the arithmetic of a later check."""
+    with pytest.raises(ValueError, match=message):
+        FlockingParams(**kwargs)
+
+
+def test_a_numpy_string_choice_is_stored_as_a_plain_str() -> None:
+    p = FlockingParams(activation=np.str_("asynchronous"), frame=np.str_("random"))
+    assert type(p.activation) is str and type(p.frame) is str

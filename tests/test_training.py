@@ -129,7 +129,7 @@ def test_same_seed_same_parameters(tmp_path: Path) -> None:
         ("[ppo]\ngamma = 1.5\n", ("ppo.gamma must be", "1", "got 1.5")),
         ("[ppo]\nnet_arch = [64, 'x']\n", ("ppo.net_arch must be a list of ints", "'x'")),
         ("[env]\nscenario = 'fig8'\n", ("scenario must be", "'corridor'", "'fig8'")),
-        ("[env]\nn_robots = 0\n", ("n_robots must be an int >= 1, got 0",)),
+        ("[env]\nn_robots = 0\n", ("n_robots must be an int >= 1 and <= 1e+09, got 0",)),
         ("[env.reward_weights]\nsafty = 1.0\n", ("'safty'", "safety")),
         ("[env]\nrender_mode = 'human'\n", ("env.render_mode cannot be set",)),
         ("seed = \n", ("not valid TOML",)),

@@ -310,8 +310,12 @@ def test_invalid_actions_and_options_are_refused() -> None:
     bad[4, 1] = np.nan
     with pytest.raises(ValueError, match=r"sub-env 4 \(world 1, robot 1\)"):
         venv.step(bad)
-    with pytest.raises(ValueError, match="unknown key"):
+    # One rule with FlockingEnv.reset: an unknown key is named (with the closest known one)
+    # and ignored, never silent.
+    with pytest.warns(UserWarning, match=r"unknown option\(s\) \['position'\] \(did you mean"):
         venv.set_options({"position": np.zeros((3, 2))})
+    with pytest.raises(ValueError, match="options of world 1: options must be a dict"):
+        venv.set_options([{}, [1, 2]])
     with pytest.raises(ValueError, match="list of 3"):
         venv.set_options([{}, {}, {}])
     with pytest.raises(ValueError, match="n_worlds"):

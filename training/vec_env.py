@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import secrets
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -58,14 +58,13 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     tile_images,
 )
 
-from swarm_env.checks import as_int, check_known
+from swarm_env.checks import as_int
 from swarm_env.env import FlockingEnv
-from swarm_env.inputs import as_actions
+from swarm_env.inputs import as_actions, as_seed, reset_options
 from swarm_env.params import FlockingParams
 from swarm_env.rewards import TERMS
 from swarm_env.world import FlockingWorld, ResetPlan
 
-RESET_OPTIONS = ("positions",)
 # What step() returns: observations, rewards, dones, infos (a narrower VecEnvStepReturn).
 StepBatch = tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]
 
@@ -118,7 +117,8 @@ class FlockingVecEnv(VecEnv):
         """
         if seed is None:
             seed = secrets.randbits(32)
-        seed = as_int("seed", seed, ge=0)
+        seed = as_seed(seed)
+        assert seed is not None
         self._seeds = [seed + w for w in range(self.n_worlds) for _ in range(self.n_robots)]
         return list(self._seeds)
 
@@ -128,32 +128,33 @@ class FlockingVecEnv(VecEnv):
         ``options`` is one dict for every world, or a list with one dict per world
         (``n_worlds`` long) or per sub-env (``num_envs`` long: world ``w`` takes entry
         ``w * n_robots``). Known keys: ``"positions"``, an ``(n_robots, 2)`` array of start
-        positions (world frame, checked at once by the world's rule). Unknown keys and bad
+        positions (world frame, checked at once by the world's rule). Unknown keys are named
+        in a warning and ignored, as by ``FlockingEnv.reset`` (``swarm_env.inputs``); bad
         positions raise ``ValueError`` and leave the pending options as they were. They
         are kept in SB3's ``_options`` (the robots of a world share their world's dict).
         """
-        if options is None:
-            per_world: list[dict[str, Any]] = [{} for _ in range(self.n_worlds)]
-        elif isinstance(options, dict):
-            per_world = [dict(options) for _ in range(self.n_worlds)]
+        if options is None or isinstance(options, Mapping):
+            given: list[object] = [options] * self.n_worlds
+        elif isinstance(options, (list, tuple)) and len(options) == self.n_worlds:
+            given = list(options)
+        elif isinstance(options, (list, tuple)) and len(options) == self.num_envs:
+            given = [options[w * self.n_robots] for w in range(self.n_worlds)]
         else:
-            opts = list(options)
-            if len(opts) == self.n_worlds:
-                per_world = [dict(o or {}) for o in opts]
-            elif len(opts) == self.num_envs:
-                per_world = [dict(opts[w * self.n_robots] or {}) for w in range(self.n_worlds)]
-            else:
-                raise ValueError(
-                    f"options must be a dict or a list of n_worlds={self.n_worlds} or "
-                    f"num_envs={self.num_envs} dicts, got a list of {len(opts)}"
-                )
-        for w, o in enumerate(per_world):
-            check_known(f"options of world {w}", o, RESET_OPTIONS)
-            if "positions" in o:
-                try:
-                    o["positions"] = self.worlds[w].check_positions(o["positions"])
-                except ValueError as e:
-                    raise ValueError(f"options of world {w}: {e}") from None
+            size = f"a list of {len(options)}" if isinstance(options, (list, tuple)) else options
+            raise ValueError(
+                f"options must be a dict or a list of n_worlds={self.n_worlds} or "
+                f"num_envs={self.num_envs} dicts, got {size!r}"
+            )
+        per_world: list[dict[str, Any]] = []
+        for w, o in enumerate(given):
+            positions = reset_options(o, where=f"options of world {w}")
+            if positions is None:
+                per_world.append({})
+                continue
+            try:
+                per_world.append({"positions": self.worlds[w].check_positions(positions)})
+            except ValueError as e:
+                raise ValueError(f"options of world {w}: {e}") from None
         self._options = [o for o in per_world for _ in range(self.n_robots)]
 
     # ---- the VecEnv API ---------------------------------------------------------------
