@@ -19,13 +19,14 @@ from typing import Any
 
 import numpy as np
 
-from baselines.commands import check_targets, check_video_backend, env_params
+from baselines.commands import check_video_backend, env_params
 from baselines.lee_chong import LeeChongPolicy
 from baselines.plots import plot_neighbor_counts, plot_series
 from swarm_env.clitools import (
     CommandError,
     Parser,
     add_output_arguments,
+    check_targets,
     nonnegative_int,
     output_dir,
     positive_float,

@@ -66,10 +66,18 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from baselines.commands import check_targets, distinct, env_params
+from baselines.commands import env_params
 from baselines.lee_chong import BEHAVIORS, ControllerChoices, LeeChongPolicy
 from swarm_env import metrics as M
-from swarm_env.clitools import CommandError, Parser, check_writable, nonnegative_int, positive_int
+from swarm_env.clitools import (
+    CommandError,
+    Parser,
+    check_targets,
+    check_writable,
+    distinct,
+    nonnegative_int,
+    positive_int,
+)
 from swarm_env.episode import run_episode, to_jsonable
 from swarm_env.params import FlockingParams
 from swarm_env.scenarios import SCENARIOS

@@ -19,8 +19,11 @@ from __future__ import annotations
 import argparse
 import os
 import tempfile
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import NoReturn, TypeVar
+
+T = TypeVar("T")
 
 
 class CommandError(Exception):
@@ -119,5 +122,41 @@ def output_dir(path: Path, *, overwrite: bool = False, what: str = "--out") -> P
     while True:
         candidate = path.with_name(f"{path.name}_{k}")
         if not candidate.exists() or (candidate.is_dir() and not any(candidate.iterdir())):
+            check_writable(candidate, what)
             return candidate
         k += 1
+
+
+def distinct(values: Iterable[T], option: str) -> list[T]:
+    """``values`` as a list; ``CommandError`` if one is given twice (it would be run twice
+    and weigh twice in a mean over seeds)."""
+    seen: list[T] = []
+    for v in values:
+        if v in seen:
+            raise CommandError(f"{option}: {v} given twice")
+        seen.append(v)
+    return seen
+
+
+def check_targets(
+    folder: Path, files: Sequence[str], folders: Sequence[str] = (), what: str = "--out"
+) -> None:
+    """``CommandError`` unless the ``files`` and ``folders`` a command will write inside
+    ``folder`` can be written: an existing one must be of its kind (a file where a file
+    goes) and a file must open for writing. Matters with ``--overwrite``, which writes into
+    a folder as it is."""
+    for name in files:
+        path = folder / name
+        if path.is_dir():
+            raise CommandError(f"{what} {folder}: {path} is a folder, where a file goes")
+        if path.exists():
+            try:
+                with path.open("ab"):  # opens for writing, changes nothing
+                    pass
+            except OSError as e:
+                reason = f"{path} is not writable ({e.strerror})"
+                raise CommandError(f"{what} {folder}: {reason}") from None
+    for name in folders:
+        path = folder / name
+        if path.exists() and not path.is_dir():
+            raise CommandError(f"{what} {folder}: {path} is a file, where a folder goes")

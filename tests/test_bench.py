@@ -347,3 +347,14 @@ def test_peers_run_in_an_interpreter_without_this_project(tmp_path: Path) -> Non
     row = bench.in_subprocess(spec, python)
     assert "error" not in row, row.get("error")
     assert row["skipped"] == "No module named 'mpe2'"
+
+
+def test_overwrite_checks_the_files_it_will_write_before_any_measurement(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], no_runs: None
+) -> None:
+    out = tmp_path / "b"
+    (out / "bench.md").mkdir(parents=True)  # a folder where the report goes
+    assert run_cli([*TINY, "--out", str(out), "--overwrite"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "bench.md is a folder, where a file goes" in err
+    assert sorted(p.name for p in out.iterdir()) == ["bench.md"]

@@ -315,6 +315,8 @@ def test_cli_writes_table_files_and_plots(tmp_path: Path, capsys: pytest.Capture
         (["--n-robots", "0"], "--n-robots: '0' is not an int >= 1"),
         (["--max-cycles", "-1"], "--max-cycles: '-1' is not an int >= 1"),
         (["--seeds", "0", "-1"], "--seeds: '-1' is not an int >= 0"),
+        (["--seeds", "0", "0"], "--seeds: 0 given twice"),
+        (["--scenarios", "open", "open"], "--scenarios: open given twice"),
         (["--seeds", "x"], "--seeds: 'x' is not an int >= 0"),
         (["--n-seeds", "0"], "--n-seeds"),
         (["--record-every", "0"], "--record-every"),
@@ -352,6 +354,18 @@ def test_cli_out_that_cannot_be_a_folder_exits_2_before_any_episode(
         err = capsys.readouterr().err
         assert err.startswith(f"swarm-env evaluate: --out {out}") and len(err.splitlines()) == 1
     assert a_file.read_text() == "not a folder"
+
+
+def test_cli_overwrite_checks_the_files_it_will_write_before_any_episode(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], no_episodes: None
+):
+    out = tmp_path / "eval"
+    (out / "results.md").mkdir(parents=True)  # a folder where the report goes
+    argv = _cli_args(out, "--policies", "zero", "--scenarios", "open", "--overwrite")
+    assert run_cli(argv) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "results.md is a folder, where a file goes" in err
+    assert sorted(p.name for p in out.iterdir()) == ["results.md"]
 
 
 def test_cli_never_overwrites_an_output_folder_silently(

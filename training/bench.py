@@ -32,6 +32,7 @@ from swarm_env.clitools import (
     CommandError,
     Parser,
     add_output_arguments,
+    check_targets,
     nonnegative_int,
     output_dir,
     positive_float,
@@ -308,6 +309,8 @@ def in_subprocess(spec: dict[str, Any], python: str | None = None) -> dict[str, 
     return row
 
 
+OUTPUT_FILES = ("bench.jsonl", "bench.md", "scaling.png")
+"""What a run writes into ``--out`` (checked before any measurement)."""
 PARTS = ("step", "split", "policy", "vecenv", "ppo", "peers")
 
 
@@ -558,6 +561,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     check_args(args)
     specs = plan_specs(args)
     out = output_dir(args.out or Path("bench"), overwrite=args.overwrite)
+    check_targets(out, list(OUTPUT_FILES))
     meta = machine_meta(args)
     out.mkdir(parents=True, exist_ok=True)
     rows = run_specs(specs, meta, out, args.peers_python)

@@ -44,6 +44,8 @@ from swarm_env.clitools import (
     CommandError,
     Parser,
     add_output_arguments,
+    check_targets,
+    distinct,
     nonnegative_int,
     output_dir,
     positive_float,
@@ -84,6 +86,7 @@ from training.report import (
     TB_REWARD_TAG,
     format_markdown,
     format_text,
+    output_names,
     plot_fig8,
     plot_learning_curves,
     plot_metrics,
@@ -215,6 +218,7 @@ def check_inputs(args: argparse.Namespace) -> Inputs:
     a model that does not fit the env (e.g. another observation size) is a bad input too."""
     if len(set(args.policies)) != len(args.policies):
         raise CommandError(f"--policies: a policy is named twice: {args.policies}")
+    distinct(args.scenarios, "--scenarios")  # a repeat would replace its own records
     for scenario in args.scenarios:
         if scenario not in SCENARIOS:
             raise CommandError(
@@ -226,6 +230,7 @@ def check_inputs(args: argparse.Namespace) -> Inputs:
         if args.n_seeds is not None
         else (args.seeds if args.seeds is not None else list(DEFAULT_SEEDS))
     )
+    distinct(seeds, "--seeds")  # a repeated seed would weigh twice in every mean
     if args.tb_logdir is not None and not args.tb_logdir.is_dir():
         raise CommandError(f"--tb-logdir {str(args.tb_logdir)!r} is not a folder")
     env_kwargs: dict[str, Any] = {"n_robots": args.n_robots, "max_cycles": args.max_cycles}
@@ -236,6 +241,8 @@ def check_inputs(args: argparse.Namespace) -> Inputs:
     except (TypeError, ValueError) as e:
         raise CommandError(str(e)) from None
     out = output_dir(args.out or Path("runs/evaluate"), overwrite=args.overwrite)
+    curves = ["learning_curves.png"] if args.tb_logdir is not None and not args.no_plots else []
+    check_targets(out, [*output_names(args.scenarios, not args.no_plots), *curves])
     try:
         factories = {spec: policy_from_spec(spec) for spec in args.policies}
         probe = flocking_v0.parallel_env(**env_kwargs, scenario=args.scenarios[0])

@@ -240,6 +240,15 @@ def plot_learning_curves(
 
 
 # ---- writing everything -----------------------------------------------------------------------
+def output_names(scenarios: Sequence[str], plots: bool = True) -> list[str]:
+    """The files ``write_outputs`` writes into its folder, so a command can check them
+    before any work (``swarm_env.clitools.check_targets``)."""
+    names = ["results.md", "results.csv", "episodes.csv", "results.json"]
+    if plots:
+        names += [f"{kind}_{s}.png" for s in scenarios for kind in ("fig8", "metrics")]
+    return names
+
+
 def write_outputs(results: EvaluationResults, out: Path, plots: bool = True) -> list[Path]:
     """Write ``results.md``, ``results.csv`` (summary), ``episodes.csv`` (one row per
     episode), ``results.json`` and, with ``plots``, ``fig8_<scenario>.png`` and
