@@ -33,6 +33,7 @@ from swarm_env.clitools import (
     positive_int,
 )
 from swarm_env.episode import EpisodeRecord, run_episode, to_jsonable
+from swarm_env.params import ACTIVATIONS, FRAMES
 from swarm_env.scenarios import SCENARIOS
 
 FILES = ("fig8_neighbors_at_du.png", "swarms.png", "metrics.json")
@@ -54,8 +55,8 @@ def run_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=nonnegative_int, default=0)
     p.add_argument("--max-cycles", type=positive_int, default=None, help="steps (default 1000)")
-    p.add_argument("--activation", default="synchronous", choices=["synchronous", "asynchronous"])
-    p.add_argument("--frame", default="goal", choices=["goal", "random"])
+    p.add_argument("--activation", default="synchronous", choices=ACTIVATIONS)
+    p.add_argument("--frame", default="goal", choices=FRAMES)
     add_output_arguments(p, "runs/run-SCENARIO-nN-seedS")
     p.add_argument("--video", default="gif", choices=["gif", "mp4", "none"])
     p.add_argument("--frame-every", type=positive_int, default=5, help="render every k-th step")

@@ -298,6 +298,7 @@ class FlockingEnv(ParallelEnv):
         return bool(np.all((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)))
 
     def render(self) -> np.ndarray | None:
+        self.world.require_reset("render()")  # as the docstring says, whatever the mode
         if self.render_mode is None:
             import gymnasium
 

@@ -319,16 +319,30 @@ SCENARIOS: dict[str, Callable[[float], Scenario]] = {
 }
 
 
+def scenario_name(name: object, what: str = "scenario") -> str:
+    """``name`` if it names a scenario of ``SCENARIOS``, else ``ValueError`` with the closest
+    name (``what`` names the input in the message). The one check of a scenario name, for
+    the env and every command."""
+    if isinstance(name, str) and name in SCENARIOS:
+        return name
+    hint = did_you_mean(name, SCENARIOS) if isinstance(name, str) else ""
+    raise ValueError(f"{what}: unknown scenario {name!r}{hint}; known: {list(SCENARIOS)}")
+
+
 def get_scenario(scenario: str | Scenario, d_u: float = 1.0) -> Scenario:
     """A ``Scenario`` by name (in units of ``d_u``), or the given one unchanged."""
     if isinstance(scenario, Scenario):
         return scenario
-    if isinstance(scenario, str) and scenario in SCENARIOS:
-        return SCENARIOS[scenario](as_float("d_u", d_u, gt=0))
-    hint = did_you_mean(scenario, SCENARIOS) if isinstance(scenario, str) else ""
-    raise ValueError(
-        f"scenario must be a Scenario or one of {sorted(SCENARIOS)}, got {scenario!r}{hint}"
-    )
+    if not isinstance(scenario, str):
+        raise ValueError(
+            f"scenario must be a Scenario or one of {tuple(SCENARIOS)}, got {scenario!r}"
+        )
+    if scenario not in SCENARIOS:
+        raise ValueError(
+            f"scenario must be a Scenario or one of {tuple(SCENARIOS)}, got {scenario!r}"
+            f"{did_you_mean(scenario, SCENARIOS)}"
+        )
+    return SCENARIOS[scenario](as_float("d_u", d_u, gt=0))
 
 
 def sample_start_positions(

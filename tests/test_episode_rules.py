@@ -347,6 +347,7 @@ READERS: list[tuple[str, Callable[[FlockingEnv], Any]]] = [
     ("state", lambda e: e.state()),
     ("positions", lambda e: e.positions),
     ("render_spec", lambda e: e.render_spec()),
+    ("render", lambda e: e.render()),
     ("step", lambda e: e.step({a: np.zeros(2) for a in e.agents})),
 ]
 

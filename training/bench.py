@@ -27,7 +27,6 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.checks import did_you_mean
 from swarm_env.clitools import (
     CommandError,
     Parser,
@@ -409,14 +408,13 @@ def check_args(args: argparse.Namespace) -> None:
     """Check what the parser cannot: scenarios and robot counts the env accepts, and the
     peers' interpreter; ``CommandError`` (one line) naming the first bad input."""
     from swarm_env.params import FlockingParams
-    from swarm_env.scenarios import SCENARIOS
+    from swarm_env.scenarios import scenario_name
 
-    for scenario in args.scenarios:
-        if scenario not in SCENARIOS:
-            raise CommandError(
-                f"--scenarios: unknown scenario {scenario!r}{did_you_mean(scenario, SCENARIOS)}; "
-                f"known: {sorted(SCENARIOS)}"
-            )
+    try:
+        for scenario in args.scenarios:
+            scenario_name(scenario, "--scenarios")
+    except ValueError as e:
+        raise CommandError(str(e)) from None
     wants_env = {"step", "split", "policy"} & set(args.only)
     for n in args.n if wants_env else ():
         for scenario in args.scenarios:

@@ -39,7 +39,6 @@ from typing import Any, NamedTuple
 
 from baselines.simple import RandomPolicy, ZeroPolicy
 from swarm_env import flocking_v0
-from swarm_env.checks import did_you_mean
 from swarm_env.clitools import (
     CommandError,
     Parser,
@@ -52,8 +51,8 @@ from swarm_env.clitools import (
     positive_int,
 )
 from swarm_env.episode import Policy, PolicyFactory
-from swarm_env.params import FlockingParams
-from swarm_env.scenarios import SCENARIOS
+from swarm_env.params import ACTIVATIONS, FRAMES, FlockingParams
+from swarm_env.scenarios import SCENARIOS, scenario_name
 from training.harness import (
     CI_METHOD,
     DEFAULT_RESAMPLES,
@@ -185,8 +184,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-robots", type=positive_int, default=100)
     p.add_argument("--max-cycles", type=positive_int, default=1000, help="steps per episode")
     p.add_argument("--sensing-radius", type=positive_float, default=None, help="SB (3.5 d_u)")
-    p.add_argument("--activation", default=None, choices=["synchronous", "asynchronous"])
-    p.add_argument("--frame", default=None, choices=["goal", "random"])
+    p.add_argument("--activation", default=None, choices=ACTIVATIONS)
+    p.add_argument("--frame", default=None, choices=FRAMES)
     p.add_argument("--n-neighbors", type=positive_int, default=None, help="K (match a model's)")
     p.add_argument("--n-lidar-rays", type=positive_int, default=None, help="L (match a model's)")
     p.add_argument(
@@ -219,12 +218,11 @@ def check_inputs(args: argparse.Namespace) -> Inputs:
     if len(set(args.policies)) != len(args.policies):
         raise CommandError(f"--policies: a policy is named twice: {args.policies}")
     distinct(args.scenarios, "--scenarios")  # a repeat would replace its own records
-    for scenario in args.scenarios:
-        if scenario not in SCENARIOS:
-            raise CommandError(
-                f"--scenarios: unknown scenario {scenario!r}{did_you_mean(scenario, SCENARIOS)}; "
-                f"known: {sorted(SCENARIOS)}"
-            )
+    try:
+        for scenario in args.scenarios:
+            scenario_name(scenario, "--scenarios")
+    except ValueError as e:
+        raise CommandError(str(e)) from None
     seeds = (
         list(range(args.n_seeds))
         if args.n_seeds is not None

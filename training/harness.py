@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 from swarm_env.checks import as_float, as_int
 from swarm_env.episode import EpisodeRecord, PolicyFactory, run_episode, to_jsonable
 from swarm_env.params import FlockingParams
-from swarm_env.scenarios import SCENARIOS
+from swarm_env.scenarios import scenario_name
 from training.policy_specs import checked_factory
 
 CI_METHOD = "percentile bootstrap of the mean over seeds"
@@ -217,7 +217,8 @@ class EvaluationResults:
 
 
 def _jsonable(value: Any) -> bool:
-    return isinstance(value, (str, int, float, bool, type(None), list, dict))
+    """Plain data (NumPy scalars too), not objects such as a ``Scenario``."""
+    return isinstance(value, (str, int, float, bool, type(None), list, dict, np.generic))
 
 
 class EvaluationPlan(NamedTuple):
@@ -265,9 +266,8 @@ def plan_evaluation(
         raise ValueError("pass scenarios in `scenarios`, not in env_kwargs")
     if "render_mode" in kwargs:
         raise ValueError("render_mode is not used by the evaluation; leave it out")
-    unknown = [s for s in scenario_list if s not in SCENARIOS]
-    if unknown:
-        raise ValueError(f"unknown scenario(s) {unknown}; known: {sorted(SCENARIOS)}")
+    for s in scenario_list:
+        scenario_name(s, "scenarios")
     as_int("record_every", record_every, ge=1)
     for scenario in scenario_list:  # bad env keywords fail here, before any episode runs
         FlockingParams.from_kwargs(**kwargs, scenario=scenario)
