@@ -183,7 +183,7 @@ def render_with(raw: Any, colors: np.ndarray | None, caption: str) -> np.ndarray
     return render_frame(raw.render_spec(colors=colors, caption=caption))
 
 
-# ---- plots ---------------------------------------------------------------------------------
+# ---- JSON ----------------------------------------------------------------------------------
 
 
 def to_jsonable(obj: Any) -> Any:

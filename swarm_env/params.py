@@ -91,6 +91,18 @@ def _gigabytes(n: float) -> str:
     return f"{n / 1e9:.3g} GB"
 
 
+def check_memory(need: int, what: str, estimate: str) -> None:
+    """``ValueError`` if ``need`` bytes exceed ``memory_limit()``: "<what> would need about
+    X GB (<estimate>), more than the limit of Y GB (...)". The one wording of the memory
+    rule, for one world, several worlds (the VecEnv) and a training run."""
+    limit = memory_limit()
+    if limit is not None and need > limit:
+        raise ValueError(
+            f"{what} would need about {_gigabytes(need)} ({estimate}), more than the limit "
+            f"of {_gigabytes(limit)} (physical memory, or {MEMORY_LIMIT_ENV})"
+        )
+
+
 @dataclass(frozen=True)
 class RewardWeights:
     """Weights of the reward terms (see ``swarm_env.rewards``); 0 switches a term off.
@@ -334,15 +346,12 @@ class FlockingParams:
                 )
 
     def _check_memory(self) -> None:
-        limit = memory_limit()
-        need = self.estimated_bytes
-        if limit is not None and need > limit:
-            raise ValueError(
-                f"n_robots={self.n_robots}, n_neighbors={self.n_neighbors}, "
-                f"n_lidar_rays={self.n_lidar_rays} would need about {_gigabytes(need)} "
-                f"(FlockingParams.estimated_bytes), more than the limit of "
-                f"{_gigabytes(limit)} (physical memory, or {MEMORY_LIMIT_ENV})"
-            )
+        check_memory(
+            self.estimated_bytes,
+            f"n_robots={self.n_robots}, n_neighbors={self.n_neighbors}, "
+            f"n_lidar_rays={self.n_lidar_rays}",
+            "FlockingParams.estimated_bytes",
+        )
 
     @classmethod
     def names(cls) -> tuple[str, ...]:

@@ -353,3 +353,14 @@ def test_importing_swarm_env_imports_no_torch() -> None:
         "assert not bad, bad"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_too_many_worlds_are_refused_before_any_is_built(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each world fits, but n_worlds of them would not: refused at once, saying how much."""
+    from swarm_env.params import MEMORY_LIMIT_ENV, FlockingParams
+
+    one = FlockingParams(n_robots=1000, scenario="open").estimated_bytes
+    monkeypatch.setenv(MEMORY_LIMIT_ENV, str(10 * one))
+    FlockingVecEnv(n_worlds=2, n_robots=1000, scenario="open")
+    with pytest.raises(ValueError, match=r"n_worlds=1000 worlds of 1000 robots would need about"):
+        FlockingVecEnv(n_worlds=1000, n_robots=1000, scenario="open")

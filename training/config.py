@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env.checks import as_choice, as_float, as_int, check_known, fail, is_int
-from swarm_env.params import MEMORY_LIMIT_ENV, FlockingParams, memory_limit
+from swarm_env.params import FlockingParams, check_memory
 
 # Training defaults for the env, smaller than the paper's 100 robots and 1000 cycles so a
 # run sees many episodes; the config's [env] table is merged over them.
@@ -181,14 +181,15 @@ class TrainConfig:
                 f"ppo.batch_size must be <= the rollout size ppo.n_steps * n_worlds * "
                 f"env.n_robots = {rollout}, got {self.ppo.batch_size}"
             )
-        limit = memory_limit()
-        if limit is not None and self.estimated_bytes > limit:
-            raise ConfigError(
+        try:
+            check_memory(
+                self.estimated_bytes,
                 f"n_worlds={self.n_worlds} worlds of {params.n_robots} robots and a rollout of "
-                f"{rollout} observations would need about {self.estimated_bytes / 1e9:.3g} GB "
-                f"(TrainConfig.estimated_bytes), more than the limit of {limit / 1e9:.3g} GB "
-                f"(physical memory, or {MEMORY_LIMIT_ENV})"
+                f"{rollout} observations",
+                "TrainConfig.estimated_bytes",
             )
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
 
     @property
     def estimated_bytes(self) -> int:
@@ -251,10 +252,6 @@ class TrainConfig:
     def to_toml(self) -> str:
         """The config as TOML text that ``load_config`` reads back to an equal config."""
         return dump_toml(self.to_dict())
-
-    def save(self, path: str | Path) -> None:
-        """Write ``to_toml()`` to ``path``."""
-        Path(path).write_text(self.to_toml(), encoding="utf-8")
 
 
 def _validated_env(env: Any) -> dict[str, Any]:

@@ -61,7 +61,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 from swarm_env.checks import as_int
 from swarm_env.env import FlockingEnv
 from swarm_env.inputs import as_actions, as_seed, reset_options
-from swarm_env.params import FlockingParams
+from swarm_env.params import FlockingParams, check_memory
 from swarm_env.rewards import TERMS
 from swarm_env.world import FlockingWorld, ResetPlan
 
@@ -86,6 +86,12 @@ class FlockingVecEnv(VecEnv):
 
     def __init__(self, n_worlds: int = 4, seed: int | None = None, **env_kwargs: Any) -> None:
         n_worlds = as_int("n_worlds", n_worlds, ge=1)
+        params = FlockingParams.from_kwargs(**env_kwargs)  # checked before any world is built
+        check_memory(
+            n_worlds * params.estimated_bytes,
+            f"n_worlds={n_worlds} worlds of {params.n_robots} robots",
+            "n_worlds × FlockingParams.estimated_bytes",
+        )
         # One FlockingEnv per world: its spaces are the single definition of the spaces,
         # and its analysis methods (metrics, render, positions) read the world we step.
         self.envs = [FlockingEnv(**env_kwargs) for _ in range(n_worlds)]
@@ -93,7 +99,6 @@ class FlockingVecEnv(VecEnv):
         self.params: FlockingParams = self.envs[0].params
         self.n_worlds = n_worlds
         self.n_robots = self.params.n_robots
-        self.max_cycles = self.params.max_cycles
         first = self.envs[0].possible_agents[0]
         super().__init__(
             n_worlds * self.n_robots,
