@@ -27,6 +27,7 @@ from collections.abc import Sequence
 from typing import Any, Literal
 
 import numpy as np
+import shapely
 from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
@@ -43,8 +44,6 @@ _MAX_LENGTH = 1e150
 _REL_SLACK = 1e-9
 # A robot whose displacement is at most this (world units) "did not move" (order_parameter).
 _MIN_DISPLACEMENT = 1e-12
-# Robots handled per block in point-to-polygon distances: memory stays ~ block × edges.
-_CLEARANCE_BLOCK = 4096
 
 __all__ = [
     "arrival_fraction",
@@ -555,34 +554,36 @@ def arrival_fraction(positions: ArrayLike, goal_dir: ArrayLike, goal_offset: flo
 
 
 # ---- obstacles --------------------------------------------------------------------------------
-def _polygon_edges(polygon: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """Edge start and end points of a closed polygon given by its (M, 2) vertices."""
-    v = _as_positions(polygon, "each polygon")
-    if len(v) < 1:
-        raise ValueError("each polygon must have at least one vertex")
-    if len(v) > 1 and np.array_equal(v[0], v[-1]):
-        v = v[:-1]  # explicitly closed ring: drop the repeated vertex
-    return v, np.roll(v, -1, axis=0)
+def _obstacle_geometries(polygons: Sequence[ArrayLike]) -> NDArray[np.object_]:
+    """The obstacles as shapely geometries, one per polygon (validated).
+
+    A polygon of three or more vertices is a shapely Polygon (closed implicitly; an
+    explicitly closed ring is accepted as is); one of one or two vertices is the point or
+    segment it reduces to, as its boundary does.
+    """
+    geoms = np.empty(len(polygons), dtype=object)
+    for k, polygon in enumerate(polygons):  # a handful of obstacles, not robots
+        v = _as_positions(polygon, "each polygon")
+        if len(v) < 1:
+            raise ValueError("each polygon must have at least one vertex")
+        if len(v) > 1 and np.array_equal(v[0], v[-1]):
+            v = v[:-1]  # explicitly closed ring: drop the repeated vertex
+        if len(v) >= 3:
+            geoms[k] = shapely.polygons(v)
+        elif len(v) == 2:
+            geoms[k] = shapely.linestrings(v)
+        else:
+            geoms[k] = shapely.points(v[0])
+    return geoms
 
 
-def _distance_to_polygon(q: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
-    """Distance from points ``q (R, 2)`` to the polygon with edges a→b; 0 inside (even-odd)."""
-    ab = b - a  # (E, 2)
-    len2 = np.einsum("ij,ij->i", ab, ab)
-    aq = q[:, None, :] - a[None, :, :]  # (R, E, 2)
-    # Projection parameter clipped to the segment; a zero-length edge is its endpoint.
-    t = np.einsum("rek,ek->re", aq, ab) / np.where(len2 > 0, len2, 1.0)
-    t = np.clip(t, 0.0, 1.0)
-    closest = a[None, :, :] + t[..., None] * ab[None, :, :]
-    dist = _norm(q[:, None, :] - closest).min(axis=1)
-    # Even-odd crossing test on a horizontal ray to +x; points on the boundary are at
-    # distance 0 either way, so the boundary convention does not matter.
-    ay, by = a[None, :, 1], b[None, :, 1]
-    straddles = (ay > q[:, None, 1]) != (by > q[:, None, 1])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_cross = a[None, :, 0] + (q[:, None, 1] - ay) * (ab[None, :, 0] / (by - ay))
-    inside = np.count_nonzero(straddles & (q[:, None, 0] < x_cross), axis=1) % 2 == 1
-    return np.where(inside, 0.0, dist)
+def _box_gaps(pos: FloatArray, bounds: FloatArray) -> FloatArray:
+    """``(N, P)`` distances from each robot to each of P bounding boxes ``(xmin, ymin, xmax,
+    ymax)``: a lower bound on the distance to what the box holds (0 inside the box)."""
+    box = bounds.reshape(-1, 2, 2)  # (P, [min, max], [x, y])
+    lo, hi = box[None, :, 0, :], box[None, :, 1, :]
+    gap = np.maximum(np.maximum(lo - pos[:, None, :], pos[:, None, :] - hi), 0.0)
+    return _norm(gap)
 
 
 def obstacle_distances(positions: ArrayLike, polygons: Sequence[ArrayLike]) -> FloatArray:
@@ -591,16 +592,15 @@ def obstacle_distances(positions: ArrayLike, polygons: Sequence[ArrayLike]) -> F
     Definition: for robot i, the minimum over polygons of the distance from p_i to the
     polygon's boundary, or 0 if p_i is inside (or on) a polygon; ``inf`` if there are no
     polygons. Polygons are (M, 2) vertex arrays, closed implicitly (last vertex joins the
-    first), simple (non-self-intersecting) and in either orientation.
+    first), simple (non-self-intersecting) and in either orientation. Computed by shapely
+    (GEOS), one robot-polygon pair per distance.
     """
     pos = _as_positions(positions)
-    out = np.full(len(pos), np.inf)
-    for polygon in polygons:  # a handful of obstacles: vectorised over robots and edges
-        a, b = _polygon_edges(polygon)
-        for start in range(0, len(pos), _CLEARANCE_BLOCK):
-            block = slice(start, start + _CLEARANCE_BLOCK)
-            out[block] = np.minimum(out[block], _distance_to_polygon(pos[block], a, b))
-    return out
+    geoms = _obstacle_geometries(polygons)
+    if len(geoms) == 0 or len(pos) == 0:
+        return np.full(len(pos), np.inf)
+    dist = shapely.distance(shapely.points(pos)[:, None], geoms[None, :])
+    return np.asarray(dist.min(axis=1), dtype=np.float64)
 
 
 def obstacle_clearance(positions: ArrayLike, polygons: Sequence[ArrayLike]) -> float:
@@ -608,30 +608,30 @@ def obstacle_clearance(positions: ArrayLike, polygons: Sequence[ArrayLike]) -> f
 
     Definition: ``min_i`` of ``obstacle_distances`` — the minimum over robots and polygons of
     the distance from a robot to a polygon's boundary; 0 if any robot is inside (or on) a
-    polygon; ``inf`` if there are no polygons (or no robots).
+    polygon; ``inf`` if there are no polygons (or no robots). Equal to
+    ``obstacle_distances(...).min()`` bit for bit.
 
-    Robots are culled by bounding box: the distance to a polygon's bounding box is a lower
-    bound on the distance to the polygon, so robots are examined nearest-box-first, in
-    blocks, and the scan stops once the next box distance exceeds the best found.
+    Robot-polygon pairs are culled by bounding box: the distance to a polygon's bounding box
+    is a lower bound on the distance to the polygon, so once the robot nearest to each box
+    has given an upper bound on the minimum, only the pairs whose box distance is within it
+    are measured (usually the few robots at the swarm's front).
     """
     pos = _as_positions(positions)
-    best = math.inf
-    if len(pos) == 0:
-        return best
-    for polygon in polygons:
-        a, b = _polygon_edges(polygon)
-        lo, hi = a.min(axis=0), a.max(axis=0)
-        gap = np.maximum(np.maximum(lo - pos, pos - hi), 0.0)
-        lower = _norm(gap)
-        order = np.argsort(lower, kind="stable")
-        for start in range(0, len(pos), _CLEARANCE_BLOCK):
-            block = order[start : start + _CLEARANCE_BLOCK]
-            if lower[block[0]] > best:
-                break  # no later robot can beat the best (sorted lower bounds)
-            best = min(best, float(_distance_to_polygon(pos[block], a, b).min()))
-            if best == 0.0:
-                return 0.0
-    return best
+    geoms = _obstacle_geometries(polygons)
+    if len(geoms) == 0 or len(pos) == 0:
+        return math.inf
+    bounds = np.asarray(shapely.bounds(geoms), dtype=np.float64)
+    lower = _box_gaps(pos, bounds)  # (N, P)
+    # Upper bound: the distance of the robot nearest to each polygon's box.
+    nearest = np.argmin(lower, axis=0)
+    best = float(shapely.distance(shapely.points(pos[nearest]), geoms).min())
+    if best == 0.0:
+        return 0.0
+    # Both bounds carry rounding errors of the coordinates' scale: keep a margin, so that a
+    # pair whose computed distance ties the minimum is never culled.
+    scale = max(float(np.abs(pos).max()), float(np.abs(bounds).max()))
+    rows, cols = np.nonzero(lower <= best + _REL_SLACK * (best + scale))
+    return min(best, float(shapely.distance(shapely.points(pos[rows]), geoms[cols]).min()))
 
 
 # ---- everything for one state -----------------------------------------------------------------
