@@ -403,6 +403,86 @@ def test_obstacle_clearance_culling_agrees_with_the_full_computation() -> None:
     np.testing.assert_allclose(per_robot[:500], want, atol=1e-12)
 
 
+def test_obstacle_distances_are_exact_on_axis_aligned_squares() -> None:
+    # Every answer here is a small binary fraction (edges) or a 3-4-5 hypotenuse (corners),
+    # so a correct distance has no rounding at all: equality, not approx.
+    boxes = [square(0.0, 0.0, 2.0), square(10.0, -4.0, 0.5)]
+    cases = [
+        ((3.0, 1.0), 1.0),  # right of the first box's edge
+        ((-0.25, 1.5), 0.25),  # left of it
+        ((1.0, 2.125), 0.125),  # above it
+        ((5.0, 6.0), 5.0),  # off its corner (2, 2): 3-4-5
+        ((-3.0, -4.0), 5.0),  # off its corner (0, 0)
+        ((13.5, -3.75), 3.0),  # the second box's edge x = 10.5 is nearer than the first's
+        ((10.25, -3.75), 0.0),  # inside the second
+        ((1.0, 1.0), 0.0),  # inside the first
+        ((2.0, 0.5), 0.0),  # on an edge
+        ((2.0, 2.0), 0.0),  # on a vertex
+    ]
+    pos = np.array([p for p, _ in cases])
+    want = np.array([d for _, d in cases])
+    for polys in (boxes, [np.vstack([b[::-1], b[:1]]) for b in boxes]):  # CCW; CW closed
+        got = m.obstacle_distances(pos, polys)
+        assert np.array_equal(got, want), got
+        for k in range(len(pos)):
+            assert m.obstacle_clearance(pos[k : k + 1], polys) == want[k]
+
+
+def _exact_distance(p: tuple[float, float], polygon: np.ndarray) -> float:
+    """Distance from p to a simple polygon in exact rational arithmetic, rounded once."""
+    from fractions import Fraction as F
+
+    px, py = F(p[0]), F(p[1])
+    v = [(F(x), F(y)) for x, y in polygon.tolist()]
+    best: F | None = None
+    inside = False
+    for (ax, ay), (bx, by) in zip(v, v[1:] + v[:1]):
+        ex, ey = bx - ax, by - ay
+        t = min(max(((px - ax) * ex + (py - ay) * ey) / (ex * ex + ey * ey), F(0)), F(1))
+        d2 = (ax + t * ex - px) ** 2 + (ay + t * ey - py) ** 2
+        best = d2 if best is None else min(best, d2)
+        if (ay > py) != (by > py) and px < ax + (py - ay) * ex / ey:
+            inside = not inside
+    assert best is not None
+    return 0.0 if inside or best == 0 else math.sqrt(float(best))
+
+
+def test_obstacle_distances_match_an_exact_rational_reference() -> None:
+    # Slanted edges, a concave notch and awkward decimals. The reference is exact up to one
+    # rounding of d² and one of the square root; a float computation also rounds differences
+    # of coordinates (|x| <= 10 here), hence a budget of a few ulps of the distance plus a
+    # few ulps of the coordinates.
+    polys = [
+        np.array([[0.1, 0.2], [3.7, 0.9], [2.3, 4.1]]),
+        np.array([[5.0, 0.0], [8.0, 0.0], [8.0, 3.0], [7.0, 3.0], [6.5, 1.0], [6.0, 3.0]]),
+    ]
+    pos = random_swarm(300, seed=11, side=10.0) - 1.0
+    got = m.obstacle_distances(pos, polys)
+    want = np.array([min(_exact_distance(tuple(q), poly) for poly in polys) for q in pos])
+    np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
+    assert m.obstacle_clearance(pos, polys) == got.min()
+
+
+def test_degenerate_polygons_are_the_point_or_segment_they_reduce_to() -> None:
+    pos = np.array([[3.0, 4.0], [1.0, -2.0]])
+    point = np.array([[0.0, 0.0]])
+    segment = np.array([[0.0, 0.0], [2.0, 0.0]])
+    flat = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])  # three collinear vertices
+    np.testing.assert_array_equal(m.obstacle_distances(pos, [point]), [5.0, math.sqrt(5.0)])
+    np.testing.assert_array_equal(m.obstacle_distances(pos, [segment]), [math.hypot(1, 4), 2])
+    np.testing.assert_array_equal(m.obstacle_distances(pos, [flat]), [math.hypot(1, 4), 2])
+    assert m.obstacle_clearance(pos, [point, segment]) == 2.0
+
+
+@pytest.mark.parametrize("offset", [0.0, 1e6, -3e9])
+def test_clearance_culling_equals_the_full_minimum_far_from_the_origin(offset: float) -> None:
+    # The box bounds and the distances round at the coordinates' scale; the cull's margin
+    # must keep every pair that could tie the minimum.
+    pos = random_swarm(2000, seed=5, side=40.0) + offset
+    polys = [square(offset + 10.0, offset + 10.0, 3.0), square(offset + 41.0, offset, 2.0)]
+    assert m.obstacle_clearance(pos, polys) == m.obstacle_distances(pos, polys).min()
+
+
 # ---- tree path == dense reference ---------------------------------------------------------------
 @pytest.mark.parametrize("seed", [0, 1])
 def test_cKDTree_paths_agree_with_a_dense_reference_on_500_robots(seed: int) -> None:
@@ -606,8 +686,12 @@ def test_invalid_inputs_raise() -> None:
         m.neighbors_at_du(np.zeros((2, 2)), tolerance=-0.1)
     with pytest.raises(ValueError):
         m.pair_distances_within(np.zeros((2, 2)), -1.0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"each polygon must have shape \(N, 2\)"):
         m.obstacle_clearance(np.zeros((2, 2)), [np.zeros((3, 3))])
+    with pytest.raises(ValueError, match="each polygon must have at least one vertex"):
+        m.obstacle_distances(np.zeros((2, 2)), [np.zeros((0, 2))])
+    with pytest.raises(ValueError, match="each polygon must be finite"):
+        m.obstacle_clearance(np.zeros((2, 2)), [np.array([[0, 0], [1, 0], [0, np.nan]])])
 
 
 def test_two_nearest_reading_cannot_score_a_perfect_lattice_zero() -> None:
