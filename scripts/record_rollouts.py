@@ -9,6 +9,11 @@ before and after a change and compare the outputs (``diff``): equal lines mean e
     python scripts/record_rollouts.py > after.txt       # on the new code
     diff before.txt after.txt && echo identical
 
+``--without-metric NAME`` (repeatable) leaves the key NAME out of every hashed
+``env.metrics()`` dict, so that a change confined to one metric can be shown to change
+nothing else: run both sides with ``--without-metric min_obstacle_clearance``, say, and
+every line must still be equal. An unknown NAME is refused (exit 2) before any case runs.
+
 Only the public API is used (``flocking_v0.parallel_env``, ``baselines.LeeChongPolicy``,
 ``training.vec_env.FlockingVecEnv``, ``env.unwrapped.metrics()``), so the script runs
 unchanged on both sides of a restructuring. Takes about a minute.
@@ -17,8 +22,10 @@ unchanged on both sides of a restructuring. Takes about a minute.
 from __future__ import annotations
 
 import argparse
+import difflib
 import hashlib
 import json
+from collections.abc import Collection
 from typing import Any
 
 import numpy as np
@@ -44,7 +51,27 @@ def _feed(h: Any, value: Any) -> None:
         h.update(json.dumps(value, default=str).encode())
 
 
-def parallel_case(scenario: str, n: int, policy: str, steps: int, seed: int, **kw: Any) -> str:
+def metric_names() -> list[str]:
+    """The keys of ``env.metrics()``, read from a small environment."""
+    from swarm_env import flocking_v0
+
+    env = flocking_v0.parallel_env(n_robots=3, max_cycles=1)
+    env.reset(seed=0)
+    return sorted(env.unwrapped.metrics())
+
+
+def parallel_case(
+    scenario: str,
+    n: int,
+    policy: str,
+    steps: int,
+    seed: int,
+    *,
+    without: Collection[str] = (),
+    **kw: Any,
+) -> str:
+    """Fingerprint of one parallel-env rollout; the metrics named in ``without`` are left
+    out of the hashed ``env.metrics()``."""
     from baselines import LeeChongPolicy
     from swarm_env import flocking_v0
 
@@ -53,6 +80,10 @@ def parallel_case(scenario: str, n: int, policy: str, steps: int, seed: int, **k
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(seed + 1000)
     rules = LeeChongPolicy(env) if policy == "rules" else None
+
+    def metrics() -> dict[str, Any]:
+        return {k: v for k, v in env.unwrapped.metrics().items() if k not in without}
+
     _feed(h, np.stack([obs[a] for a in env.possible_agents]))
     while env.agents:
         if rules is not None:
@@ -68,9 +99,9 @@ def parallel_case(scenario: str, n: int, policy: str, steps: int, seed: int, **k
         _feed(h, [infos[a] for a in sorted(infos)])
         _feed(h, [terms[a] for a in sorted(terms)] + [truncs[a] for a in sorted(truncs)])
         if env.unwrapped.t % 25 == 0:
-            _feed(h, env.unwrapped.metrics())
+            _feed(h, metrics())
             _feed(h, env.unwrapped.state())
-    _feed(h, env.unwrapped.metrics())
+    _feed(h, metrics())
     return h.hexdigest()
 
 
@@ -93,7 +124,21 @@ def vec_case(n_worlds: int, n: int, steps: int, seed: int) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer, shorter cases")
+    parser.add_argument(
+        "--without-metric",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="leave the metric NAME out of the hashed env.metrics() (repeatable)",
+    )
     args = parser.parse_args()
+    known = metric_names()
+    for name in args.without_metric:
+        if name not in known:
+            close = difflib.get_close_matches(name, known, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else f"; known: {', '.join(known)}"
+            parser.error(f"--without-metric: unknown metric {name!r}{hint}")
+    without = frozenset(args.without_metric)
     steps = 60 if args.quick else 200
     cases: list[tuple[str, Any]] = []
     for scenario in ("open", "fig7", "fig9", "corridor"):
@@ -106,9 +151,9 @@ def main() -> None:
         ("fig7 n=50 rules frame=random", ("fig7", 50, "rules", steps, 4), {"frame": "random"}),
     ]
     for name, spec in cases:
-        print(f"{name:<32} {parallel_case(*spec)}", flush=True)
+        print(f"{name:<32} {parallel_case(*spec, without=without)}", flush=True)
     for name, spec, kw in extra:
-        print(f"{name:<32} {parallel_case(*spec, **kw)}", flush=True)
+        print(f"{name:<32} {parallel_case(*spec, without=without, **kw)}", flush=True)
     print(f"{'vecenv 4x20':<32} {vec_case(4, 20, 100, 11)}", flush=True)
 
 
