@@ -9,6 +9,12 @@ reported, and every error reads the same way: ``"<name> must be <allowed>, got <
 - A number is an integer or a Python/NumPy real float, finite, never a ``bool``; it is
   returned as a Python ``float``.
 - Ranges are given as keyword bounds: ``gt``, ``ge``, ``lt``, ``le``.
+- An array of real numbers (``real_array``) holds integers and real floats only: the
+  values of a NumPy array of integer, unsigned or float dtype, or Python/NumPy ``int`` and
+  ``float`` scalars in (nested) lists. ``bool``, complex, string, ``None`` and other
+  objects are refused, alone or mixed with numbers (a complex value would lose its
+  imaginary part in a conversion, a bool is no coordinate), and so are ints too large for
+  a float64.
 
 A failed check raises ``ValueError`` by default; a caller may pass its own subclass
 (``error=ConfigError``) so its users can catch one type.
@@ -19,6 +25,7 @@ from __future__ import annotations
 import difflib
 import math
 import numbers
+import operator
 from collections.abc import Iterable, Sequence
 from typing import NoReturn
 
@@ -157,11 +164,74 @@ def check_known(
 def as_pair(name: str, value: object, error: type[Exception] = ValueError) -> tuple[float, float]:
     """``value`` (a sequence or array of two real numbers, NumPy scalars included, no bools)
     as a tuple of two finite Python floats, or ``error`` naming ``name``."""
-    allowed = "two finite numbers"
-    try:
-        arr = np.asarray(value)
-    except (TypeError, ValueError):  # ragged input
-        fail(name, allowed, value, error)
-    if arr.shape != (2,) or arr.dtype.kind not in "iuf" or not np.all(np.isfinite(arr)):
-        fail(name, allowed, value, error)
+    arr = real_array(value)
+    if arr is None or arr.shape != (2,) or not np.all(np.isfinite(arr)):
+        fail(name, "two finite numbers", value, error)
     return (float(arr[0]), float(arr[1]))
+
+
+# ---- arrays of real numbers ------------------------------------------------------------
+REAL_KINDS = frozenset("fiu")
+_dtype_of = operator.attrgetter("dtype")
+
+
+def _is_real_type(t: type) -> bool:
+    """Python/NumPy int or float types, never bool (a subclass of int)."""
+    return issubclass(t, (int, float, np.integer, np.floating)) and not issubclass(
+        t, (bool, np.bool_)
+    )
+
+
+def _real_objects(obj: np.ndarray) -> np.ndarray | None:
+    """An object array's values as float64, or None if any value is not a real number."""
+    if not all(map(_is_real_type, set(map(type, obj.flat)))):
+        return None
+    try:
+        return obj.astype(np.float64)
+    except OverflowError:  # an int beyond float64's range
+        return None
+
+
+def real_array(value: object) -> np.ndarray | None:
+    """``value`` as a float64 array if every value in it is a real number (the rule in the
+    module docstring), else None. Whole-array work for arrays and lists of arrays."""
+    if isinstance(value, np.ndarray):
+        kind = value.dtype.kind
+        if kind in REAL_KINDS:
+            return value.astype(np.float64, copy=False)
+        if kind != "O":
+            return None
+        return _real_objects(value)
+    if isinstance(value, (list, tuple)):
+        try:
+            # A list of arrays (one action per agent, say): if their dtypes are real, one
+            # conversion does; else (or for lists of numbers) the values are looked at below.
+            dtypes = set(map(_dtype_of, value))
+        except AttributeError:  # an item that is no array
+            dtypes = {np.dtype(object)}
+        if dtypes and {d.kind for d in dtypes} <= REAL_KINDS:
+            try:
+                return np.asarray(value, dtype=np.float64)
+            except ValueError:  # ragged
+                return None
+    elif not isinstance(value, (int, float, np.integer, np.floating)):
+        return None
+    try:
+        obj = np.array(value, dtype=object)
+    except ValueError:  # ragged
+        return None
+    return _real_objects(obj)
+
+
+def not_real(value: object) -> str:
+    """Why ``value`` is not an array of real numbers (for an error message)."""
+    if isinstance(value, np.ndarray) and value.dtype.kind != "O":
+        return f"dtype {value.dtype}"
+    try:
+        obj = np.array(value, dtype=object)
+    except ValueError:
+        return "a ragged nesting"
+    bad = sorted({type(x).__name__ for x in obj.flat if not _is_real_type(type(x))})
+    if bad:
+        return ", ".join(bad)
+    return "an int too large for float64"

@@ -28,87 +28,21 @@ values one by one.
 
 from __future__ import annotations
 
-import operator
 import warnings
 from collections.abc import Callable, Mapping
 
 import numpy as np
 
-from swarm_env.checks import as_int, did_you_mean
+from swarm_env.checks import REAL_KINDS, as_int, did_you_mean, not_real, real_array
 
 RESET_OPTIONS = ("positions",)
-
-_REAL_KINDS = frozenset("fiu")
-_dtype_of = operator.attrgetter("dtype")
-
-
-def _is_real_type(t: type) -> bool:
-    """Python/NumPy int or float types, never bool (a subclass of int)."""
-    return issubclass(t, (int, float, np.integer, np.floating)) and not issubclass(
-        t, (bool, np.bool_)
-    )
-
-
-def _real_objects(obj: np.ndarray) -> np.ndarray | None:
-    """An object array's values as float64, or None if any value is not a real number."""
-    if not all(map(_is_real_type, set(map(type, obj.flat)))):
-        return None
-    try:
-        return obj.astype(np.float64)
-    except OverflowError:  # an int beyond float64's range
-        return None
-
-
-def real_array(value: object) -> np.ndarray | None:
-    """``value`` as a float64 array if every value in it is a real number (see the module
-    docstring), else None. Whole-array work for arrays and lists of arrays."""
-    if isinstance(value, np.ndarray):
-        kind = value.dtype.kind
-        if kind in _REAL_KINDS:
-            return value.astype(np.float64, copy=False)
-        if kind != "O":
-            return None
-        return _real_objects(value)
-    if isinstance(value, (list, tuple)):
-        try:
-            # A list of arrays (one action per agent, say): if their dtypes are real, one
-            # conversion does; else (or for lists of numbers) the values are looked at below.
-            dtypes = set(map(_dtype_of, value))
-        except AttributeError:  # an item that is no array
-            dtypes = {np.dtype(object)}
-        if dtypes and {d.kind for d in dtypes} <= _REAL_KINDS:
-            try:
-                return np.asarray(value, dtype=np.float64)
-            except ValueError:  # ragged
-                return None
-    elif not isinstance(value, (int, float, np.integer, np.floating)):
-        return None
-    try:
-        obj = np.array(value, dtype=object)
-    except ValueError:  # ragged
-        return None
-    return _real_objects(obj)
-
-
-def _not_real(value: object) -> str:
-    """Why ``value`` is not an array of real numbers (for an error message)."""
-    if isinstance(value, np.ndarray) and value.dtype.kind != "O":
-        return f"dtype {value.dtype}"
-    try:
-        obj = np.array(value, dtype=object)
-    except ValueError:
-        return "a ragged nesting"
-    bad = sorted({type(x).__name__ for x in obj.flat if not _is_real_type(type(x))})
-    if bad:
-        return ", ".join(bad)
-    return "an int too large for float64"
 
 
 def _action_fault(value: object) -> str | None:
     """Why one robot's action is refused, or None if it is a valid action."""
     a = real_array(value)
     if a is None:
-        return f"must be real numbers (not bool, complex, str or objects), got {_not_real(value)}"
+        return f"must be real numbers (not bool, complex, str or objects), got {not_real(value)}"
     if a.shape != (2,):
         return f"must have shape (2,), got {a.shape}"
     if not np.isfinite(a).all():
@@ -137,7 +71,7 @@ def _actions_fault(
         i = int(np.flatnonzero(~np.isfinite(batch).all(axis=1))[0])
         return f"action of {label(i)} is not finite: {batch[i].tolist()}"
     if isinstance(actions, np.ndarray) and actions.dtype.kind != "O":
-        if actions.dtype.kind not in _REAL_KINDS:
+        if actions.dtype.kind not in REAL_KINDS:
             return f"actions must be real numbers, got dtype {actions.dtype}"
         return f"actions must have shape {shape}, got {actions.shape}"
     if isinstance(actions, (list, tuple)) or (isinstance(actions, np.ndarray) and actions.ndim > 0):
@@ -161,7 +95,7 @@ def as_positions(positions: object, n: int, limit: float) -> np.ndarray:
     p = real_array(positions)
     if p is None:
         raise ValueError(
-            f"positions must be a numeric (N, 2) array of real numbers, got {_not_real(positions)}"
+            f"positions must be a numeric (N, 2) array of real numbers, got {not_real(positions)}"
         )
     if p.shape != (n, 2):
         raise ValueError(f"positions must have shape ({n}, 2) for n_robots={n}, got {p.shape}")

@@ -33,6 +33,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from swarm_env.checks import as_float, not_real, real_array
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 SecondNeighbor = Literal["nearest", "shortest_path"]
@@ -69,14 +71,14 @@ __all__ = [
 # ---- helpers --------------------------------------------------------------------------------
 def _as_positions(positions: ArrayLike, name: str = "positions") -> FloatArray:
     """Validate and convert to a float64 ``(N, 2)`` array (N may be 0) of real numbers."""
-    try:
-        raw = np.asarray(positions)
-    except ValueError:  # ragged
-        raise ValueError(f"{name} must be an (N, 2) array of numbers") from None
-    # Real numbers only: complex values would lose their imaginary part in the conversion.
-    if raw.size and raw.dtype.kind not in "iuf":
-        raise ValueError(f"{name} must be real numbers, got dtype {raw.dtype}")
-    arr = np.asarray(raw, dtype=np.float64)
+    # Real numbers only (swarm_env.checks' rule): complex values would lose their
+    # imaginary part in the conversion.
+    arr = real_array(positions)
+    if arr is None:
+        if np.size(positions) == 0:  # empty, of whatever dtype: no robots
+            arr = np.zeros((0, 2))
+        else:
+            raise ValueError(f"{name} must be real numbers, got {not_real(positions)}")
     if arr.ndim != 2 or arr.shape[1] != 2:
         raise ValueError(f"{name} must have shape (N, 2), got {arr.shape}")
     if not np.all(np.abs(arr) <= _MAX_LENGTH):  # False for NaN too
@@ -87,12 +89,7 @@ def _as_positions(positions: ArrayLike, name: str = "positions") -> FloatArray:
 
 
 def _positive(value: float, name: str) -> float:
-    v = float(value)
-    if not (math.isfinite(v) and 0 < v <= _MAX_LENGTH):
-        raise ValueError(
-            f"{name} must be a finite number > 0 and <= {_MAX_LENGTH:g}, got {value!r}"
-        )
-    return v
+    return as_float(name, value, gt=0, le=_MAX_LENGTH)
 
 
 def _norm(v: FloatArray) -> FloatArray:

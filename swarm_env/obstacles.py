@@ -30,7 +30,7 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 
-from swarm_env.checks import as_float, as_pair
+from swarm_env.checks import as_float, as_pair, not_real, real_array
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -105,15 +105,12 @@ def _signed_area(vertices: FloatArray) -> float:
 
 def _validate_polygon(vertices: Any) -> FloatArray:
     """Check a vertex ring and return it as a read-only, counter-clockwise (M, 2) array."""
-    try:
-        raw = np.asarray(vertices)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"Obstacle vertices must be an (M, 2) array of numbers: {exc}") from None
-    # Real numbers only: bools are no coordinates, and complex values would lose their
-    # imaginary part in the conversion.
-    if raw.dtype.kind not in "iuf":
-        raise ValueError(f"Obstacle vertices must be real numbers, got dtype {raw.dtype}")
-    ring = np.array(raw, dtype=np.float64)
+    # Real numbers only (swarm_env.checks' rule): bools are no coordinates, and complex
+    # values would lose their imaginary part in the conversion.
+    raw = real_array(vertices)
+    if raw is None:
+        raise ValueError(f"Obstacle vertices must be real numbers, got {not_real(vertices)}")
+    ring = np.array(raw, dtype=np.float64)  # a copy: the caller's array stays its own
     if ring.ndim != 2 or ring.shape[1] != 2:
         raise ValueError(f"Obstacle vertices must have shape (M, 2), got shape {ring.shape}")
     if not np.all(np.isfinite(ring)):

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.checks import as_float, as_pair, did_you_mean
+from swarm_env.checks import as_float, as_pair, did_you_mean, real_array
 from swarm_env.obstacles import Obstacle, ObstacleField, Patrol
 
 Box = tuple[float, float, float, float]
@@ -210,11 +210,8 @@ class Scenario:
 
 def _as_box(name: str, value: object) -> Box:
     """``value`` as (xmin, xmax, ymin, ymax), finite, with xmin < xmax and ymin < ymax."""
-    try:
-        arr = np.asarray(value)
-    except (TypeError, ValueError):
-        arr = np.zeros(0)
-    if arr.shape != (4,) or arr.dtype.kind not in "iuf" or not np.all(np.isfinite(arr)):
+    arr = real_array(value)
+    if arr is None or arr.shape != (4,) or not np.all(np.isfinite(arr)):
         raise ValueError(
             f"{name} must be four finite numbers (xmin, xmax, ymin, ymax), got {value!r}"
         )

@@ -664,18 +664,18 @@ def test_unknown_choice_and_bad_batch_raise() -> None:
 
 
 @pytest.mark.parametrize(
-    "batch",
+    ("batch", "why"),
     [
-        np.zeros((2, PARAMS.obs_dim), dtype=complex),
-        np.zeros((2, PARAMS.obs_dim), dtype=bool),
-        np.full((2, PARAMS.obs_dim), "1.0"),
-        np.full((2, PARAMS.obs_dim), None),
+        (np.zeros((2, PARAMS.obs_dim), dtype=complex), "dtype complex128"),
+        (np.zeros((2, PARAMS.obs_dim), dtype=bool), "dtype bool"),
+        (np.full((2, PARAMS.obs_dim), "1.0"), "dtype <U3"),
+        (np.full((2, PARAMS.obs_dim), None), "NoneType"),  # an object array: what it holds
     ],
     ids=["complex", "bool", "str", "object"],
 )
-def test_observations_that_are_not_real_numbers_are_refused(batch: np.ndarray) -> None:
+def test_observations_that_are_not_real_numbers_are_refused(batch: np.ndarray, why: str) -> None:
     # Not cast: a cast would drop an imaginary part, or read text as numbers, silently.
-    with pytest.raises(ValueError, match=rf"batch must hold real numbers, got dtype {batch.dtype}"):
+    with pytest.raises(ValueError, match=rf"batch must hold real numbers, got {why}$"):
         policy().act(batch)
     with pytest.raises(ValueError, match="batch must hold real numbers"):
         policy()({"robot_0": batch[0], "robot_1": batch[1]})

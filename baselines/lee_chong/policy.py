@@ -25,7 +25,7 @@ from baselines.lee_chong.geometry import (
 from baselines.lee_chong.maintenance import VIRTUAL, sector_rule
 from baselines.lee_chong.partition import find_passageways
 from baselines.lee_chong.unification import other_swarm_slots, unification_rule
-from swarm_env.checks import check_known
+from swarm_env.checks import check_known, not_real, real_array
 from swarm_env.params import FlockingParams, ObservationLayout
 
 BEHAVIORS: tuple[str, ...] = ("maintenance", "partition", "unification", "isolated")
@@ -134,14 +134,14 @@ class LeeChongPolicy:
 
     def _observations(self, batch: ArrayLike) -> FloatArray:
         """``batch`` as (N, obs_dim) float64, or ``ValueError`` saying what is wrong."""
-        obs = np.asarray(batch)
         # Complex, bool, string or object observations are refused, not cast: a cast would
-        # drop an imaginary part or read text as numbers silently.
-        if obs.dtype.kind not in "iuf":
-            raise ValueError(f"batch must hold real numbers, got dtype {obs.dtype}")
+        # drop an imaginary part or read text as numbers silently (swarm_env.checks' rule).
+        obs = real_array(batch)
+        if obs is None:
+            raise ValueError(f"batch must hold real numbers, got {not_real(batch)}")
         if obs.ndim != 2 or obs.shape[1] != self.layout.size:
             raise ValueError(f"batch must have shape (N, {self.layout.size}), got {obs.shape}")
-        return obs.astype(np.float64, copy=False)
+        return obs
 
     def _unify(
         self,
