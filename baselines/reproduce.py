@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import shlex
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -39,7 +38,7 @@ from swarm_env.clitools import (
     output_dir,
     positive_int,
 )
-from swarm_env.episode import EpisodeRecord, run_episode, to_jsonable
+from swarm_env.episode import EpisodeRecord, run_episode, write_json
 from swarm_env.params import FlockingParams
 
 DEFAULT_SEEDS = (0, 1, 2)
@@ -547,8 +546,8 @@ def reproduce_main(argv: Sequence[str] | None = None) -> int:
     plan = plan_reproduce(reproduce_parser().parse_args(argv))
     records, frames_of = run_jobs(plan.jobs, plan.progress)
     figures = write_figures(records, frames_of, plan.figdir, plan.seeds[0])
-    summaries = {name: [to_jsonable(r.summary()) for r in recs] for name, recs in records.items()}
-    (plan.figdir / "reproduction.json").write_text(json.dumps(summaries, indent=1))
+    summaries = {name: [r.summary() for r in recs] for name, recs in records.items()}
+    write_json(plan.figdir / "reproduction.json", summaries)
     rows = reproduction_table(records)
     (plan.out / REPORT).write_text(reproduction_markdown(rows, plan, figures))
     print(md_table(rows))

@@ -11,7 +11,6 @@ is absent or empty, else the next free ``_2``, ``_3`` ... beside it, unless ``--
 from __future__ import annotations
 
 import argparse
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,7 +31,7 @@ from swarm_env.clitools import (
     positive_float,
     positive_int,
 )
-from swarm_env.episode import EpisodeRecord, run_episode, to_jsonable
+from swarm_env.episode import EpisodeRecord, run_episode, write_json
 from swarm_env.params import ACTIVATIONS, FRAMES
 from swarm_env.scenarios import SCENARIOS
 
@@ -134,8 +133,7 @@ def write_run(plan: RunPlan, rec: EpisodeRecord, frames: Sequence[np.ndarray]) -
         plot_series([rec], "n_components", "number of swarms", out / "swarms.png", title)
     )
     doc = {"summary": rec.summary(), "series": rec.__dict__}
-    (out / "metrics.json").write_text(json.dumps(to_jsonable(doc), indent=1))
-    written.append(out / "metrics.json")
+    written.append(write_json(out / "metrics.json", doc))
     return written
 
 

@@ -53,7 +53,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
-import json
 import math
 import shlex
 import sys
@@ -78,7 +77,7 @@ from swarm_env.clitools import (
     nonnegative_int,
     positive_int,
 )
-from swarm_env.episode import run_episode, to_jsonable
+from swarm_env.episode import run_episode, write_json
 from swarm_env.params import FlockingParams
 from swarm_env.scenarios import SCENARIOS
 
@@ -492,7 +491,7 @@ def write_outputs(plan: SweepPlan, md: str, result: list[dict[str, Any]], wall: 
         "jobs": args.jobs,
         "rows": result,
     }
-    json_path.write_text(json.dumps(to_jsonable(doc), indent=1) + "\n")
+    write_json(json_path, doc)
     print(f"wrote {md_path} and {json_path}", file=sys.stderr)
 
 

@@ -9,8 +9,10 @@ because it needs nothing above the environment: a policy is anything that satisf
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -200,3 +202,11 @@ def to_jsonable(obj: Any) -> Any:
     if isinstance(obj, float):
         return obj if np.isfinite(obj) else None
     return obj
+
+
+def write_json(path: Path, obj: Any) -> Path:
+    """``obj`` as indented UTF-8 JSON in ``path`` (through ``to_jsonable``); returns
+    ``path``. The one way every command writes its JSON."""
+    text = json.dumps(to_jsonable(obj), indent=1, ensure_ascii=False) + "\n"
+    path.write_text(text, encoding="utf-8")
+    return path

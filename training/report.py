@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -17,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from baselines.plots import plot_neighbor_counts
-from swarm_env.episode import EpisodeRecord
+from swarm_env.episode import EpisodeRecord, write_json
 from swarm_env.render import save_figure
 from training.harness import METRICS, EvaluationResults, MetricSpec, MetricSummary
 
@@ -260,11 +259,7 @@ def write_outputs(results: EvaluationResults, out: Path, plots: bool = True) -> 
     written.append(md)
     written.append(write_csv(out / "results.csv", results.summary_rows()))
     written.append(write_csv(out / "episodes.csv", results.episodes))
-    js = out / "results.json"
-    js.write_text(
-        json.dumps(results.to_json(), indent=1, ensure_ascii=False) + "\n", encoding="utf-8"
-    )
-    written.append(js)
+    written.append(write_json(out / "results.json", results.to_json()))
     if plots:
         written += plot_fig8(results, out)
         written += plot_metrics(results, out)
