@@ -33,6 +33,8 @@ ENV_DEFAULTS: dict[str, Any] = {"scenario": "fig7", "n_robots": 20, "max_cycles"
 # Scenario object, only a scenario name).
 ENV_FORBIDDEN = ("render_mode",)
 ACTIVATION_FNS = ("tanh", "relu")
+POLICIES = ("mlp", "attention")
+TEACHERS = ("", "rules")
 
 
 class ConfigError(ValueError):
@@ -118,6 +120,83 @@ class PPOConfig:
 
 
 @dataclass(frozen=True)
+class AttentionConfig:
+    """Sizes of the ``"attention"`` policy's extractor (``training.features``).
+
+    Attributes:
+        embed_dim: token width E, >= 4; the features are 3E wide.
+        n_heads: attention heads, >= 1, dividing ``embed_dim``.
+    """
+
+    embed_dim: int = 32
+    n_heads: int = 4
+
+    def __post_init__(self) -> None:
+        put = object.__setattr__
+        put(self, "embed_dim", _int("attention.embed_dim", self.embed_dim, 4))
+        put(self, "n_heads", _int("attention.n_heads", self.n_heads, 1))
+        if self.embed_dim % self.n_heads:
+            raise ConfigError(
+                f"attention.embed_dim ({self.embed_dim}) must be a multiple of "
+                f"attention.n_heads ({self.n_heads})"
+            )
+
+
+@dataclass(frozen=True)
+class PretrainConfig:
+    """Imitation of a teacher before PPO (``training.imitation``): DAgger rounds, then a
+    critic warm-up with the actor frozen. Off unless ``teacher`` is set.
+
+    Attributes:
+        teacher: ``""`` (no pretraining) or ``"rules"`` (the paper's rule controller,
+            ``baselines.lee_chong.LeeChongPolicy``, acting from the same observations).
+        rounds: DAgger rounds, >= 1. Round 0 rolls out the teacher; round r the student,
+            with the teacher's action taken for a world with probability ``0.5**r``.
+            Every visited observation is labelled with the teacher's action and kept.
+        steps: env steps per world per round, >= 1.
+        epochs: passes over the aggregated data after each round, >= 1.
+        batch_size: minibatch of the regression, >= 1.
+        learning_rate: Adam step size of the regression, > 0.
+        log_std: the actor's log standard deviation after imitation (the start of PPO's
+            exploration); a small value keeps PPO's first rollouts near the teacher.
+        critic_timesteps: PPO timesteps with the actor frozen, to fit the value function to
+            the imitated policy before its gradient moves the actor; >= 0.
+    """
+
+    teacher: str = ""
+    rounds: int = 6
+    steps: int = 200
+    epochs: int = 4
+    batch_size: int = 2048
+    learning_rate: float = 1e-3
+    log_std: float = -1.5
+    critic_timesteps: int = 500_000
+
+    def __post_init__(self) -> None:
+        put = object.__setattr__
+        put(self, "teacher", as_choice("pretrain.teacher", self.teacher, TEACHERS, ConfigError))
+        put(self, "rounds", _int("pretrain.rounds", self.rounds, 1))
+        put(self, "steps", _int("pretrain.steps", self.steps, 1))
+        put(self, "epochs", _int("pretrain.epochs", self.epochs, 1))
+        put(self, "batch_size", _int("pretrain.batch_size", self.batch_size, 1))
+        put(
+            self,
+            "learning_rate",
+            _float("pretrain.learning_rate", self.learning_rate, gt=0),
+        )
+        put(self, "log_std", _float("pretrain.log_std", self.log_std, ge=-20, le=2))
+        put(self, "critic_timesteps", _int("pretrain.critic_timesteps", self.critic_timesteps, 0))
+
+
+TABLES: dict[str, type] = {
+    "ppo": PPOConfig,
+    "attention": AttentionConfig,
+    "pretrain": PretrainConfig,
+}
+"""The config's sub-tables (besides ``[env]``) and the dataclass each becomes."""
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """Everything a training run needs; ``config.toml`` in the run directory is its copy.
 
@@ -125,6 +204,11 @@ class TrainConfig:
         env: keywords of ``flocking_v0.parallel_env`` (``scenario``, ``n_robots``,
             ``max_cycles``, ``reward_weights``, ...); merged over ``ENV_DEFAULTS``.
         n_worlds: worlds stepped together; SB3 sees ``n_worlds * n_robots`` sub-envs.
+        policy: ``"mlp"`` (SB3's MlpPolicy on the flat observation) or ``"attention"``
+            (``training.features.NeighborAttentionExtractor``: permutation-invariant over
+            the neighbour slots, runs at any N and K up to the trained one).
+        attention: sizes of the attention extractor (used when ``policy = "attention"``).
+        pretrain: imitation of a teacher before PPO (off by default).
         ppo: PPO hyper-parameters.
         seed: seeds torch, numpy, the action space and world ``w`` (``seed + w``).
         total_timesteps: SB3 timesteps (one per robot per step) to train for.
@@ -140,6 +224,9 @@ class TrainConfig:
 
     env: dict[str, Any] = field(default_factory=lambda: dict(ENV_DEFAULTS))
     n_worlds: int = 8
+    policy: str = "mlp"
+    attention: AttentionConfig = field(default_factory=AttentionConfig)
+    pretrain: PretrainConfig = field(default_factory=PretrainConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     seed: int = 0
     total_timesteps: int = 1_000_000
@@ -154,6 +241,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         put = object.__setattr__
         put(self, "n_worlds", _int("n_worlds", self.n_worlds, 1))
+        put(self, "policy", as_choice("policy", self.policy, POLICIES, ConfigError))
         put(self, "seed", _int("seed", self.seed, 0))
         put(self, "total_timesteps", _int("total_timesteps", self.total_timesteps, 1))
         put(
@@ -171,8 +259,10 @@ class TrainConfig:
         put(self, "progress_bar", bool(self.progress_bar))
         put(self, "log_interval", _int("log_interval", self.log_interval, 1))
         put(self, "verbose", as_int("verbose", self.verbose, ge=0, le=2, error=ConfigError))
-        if not isinstance(self.ppo, PPOConfig):
-            raise ConfigError(f"ppo must be a PPOConfig, got {type(self.ppo).__name__}")
+        for name, table in TABLES.items():
+            value = getattr(self, name)
+            if not isinstance(value, table):
+                raise ConfigError(f"{name} must be a {table.__name__}, got {type(value).__name__}")
         put(self, "env", _validated_env(self.env))
         params = self.params
         rollout = self.ppo.n_steps * self.n_worlds * params.n_robots
@@ -220,7 +310,7 @@ class TrainConfig:
         out: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if f.name == "ppo":
+            if f.name in TABLES:
                 v = {k: list(x) if isinstance(x, tuple) else x for k, x in vars(v).items()}
             elif f.name == "env":
                 v = json.loads(json.dumps(v))  # a deep copy of plain data
@@ -241,12 +331,15 @@ class TrainConfig:
             raise ConfigError(f"a config must be a table, got {type(data).__name__}")
         check_known("config", data, [f.name for f in dataclasses.fields(cls)], ConfigError)
         kwargs = dict(data)
-        if "ppo" in kwargs:
-            ppo = kwargs["ppo"]
-            if not isinstance(ppo, Mapping):
-                raise ConfigError(f"ppo must be a table, got {ppo!r}")
-            check_known("[ppo]", ppo, [f.name for f in dataclasses.fields(PPOConfig)], ConfigError)
-            kwargs["ppo"] = PPOConfig(**ppo)
+        for name, table in TABLES.items():
+            if name not in kwargs:
+                continue
+            value = kwargs[name]
+            if not isinstance(value, Mapping):
+                raise ConfigError(f"{name} must be a table, got {value!r}")
+            known = [f.name for f in dataclasses.fields(table)]
+            check_known(f"[{name}]", value, known, ConfigError)
+            kwargs[name] = table(**value)
         return cls(**kwargs)
 
     def to_toml(self) -> str:

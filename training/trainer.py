@@ -16,6 +16,7 @@ from __future__ import annotations
 import signal
 import time
 from pathlib import Path
+from typing import Any
 
 import torch
 from stable_baselines3 import PPO
@@ -31,6 +32,8 @@ from training.callbacks import (
 )
 from training.checkpoints import first_line, load_model
 from training.config import TrainConfig
+from training.features import NeighborAttentionExtractor
+from training.imitation import FreezeActor, dagger, imitation_summary
 from training.run_folder import (
     MODEL_FILE,
     RunRecord,
@@ -51,10 +54,31 @@ def make_training_env(cfg: TrainConfig, seed: int) -> VecMonitor:
     return VecMonitor(FlockingVecEnv(n_worlds=cfg.n_worlds, seed=seed, **cfg.env))
 
 
-def make_model(cfg: TrainConfig, venv: VecMonitor) -> PPO:
-    """A fresh PPO (MlpPolicy, CPU) with ``cfg.ppo``; ``train`` gives it its logger."""
+def policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
+    """SB3 ``policy_kwargs`` of ``cfg``: the heads' sizes and, for ``policy = "attention"``,
+    the features extractor (``training.features``) with the env's layout and sensing radius."""
     p = cfg.ppo
-    activation = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[p.activation_fn]
+    kwargs: dict[str, Any] = {
+        "net_arch": {"pi": list(p.net_arch), "vf": list(p.net_arch)},
+        "activation_fn": {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[p.activation_fn],
+        "log_std_init": p.log_std_init,
+    }
+    if cfg.policy == "attention":
+        params = cfg.params
+        kwargs["features_extractor_class"] = NeighborAttentionExtractor
+        kwargs["features_extractor_kwargs"] = {
+            "n_neighbors": params.n_neighbors,
+            "n_lidar_rays": params.n_lidar_rays,
+            "scale": params.sensing_radius,
+            "embed_dim": cfg.attention.embed_dim,
+            "n_heads": cfg.attention.n_heads,
+        }
+    return kwargs
+
+
+def make_model(cfg: TrainConfig, venv: VecMonitor) -> PPO:
+    """A fresh PPO (CPU) with ``cfg.ppo`` and ``cfg.policy``; ``train`` gives it its logger."""
+    p = cfg.ppo
     return PPO(
         "MlpPolicy",
         venv,
@@ -69,11 +93,7 @@ def make_model(cfg: TrainConfig, venv: VecMonitor) -> PPO:
         vf_coef=p.vf_coef,
         max_grad_norm=p.max_grad_norm,
         target_kl=p.target_kl or None,
-        policy_kwargs={
-            "net_arch": {"pi": list(p.net_arch), "vf": list(p.net_arch)},
-            "activation_fn": activation,
-            "log_std_init": p.log_std_init,
-        },
+        policy_kwargs=policy_kwargs(cfg),
         seed=cfg.seed,
         device="cpu",
         verbose=cfg.verbose,
@@ -85,6 +105,8 @@ def _callbacks(
 ) -> tuple[list[BaseCallback], StopOnSignal, ProgressBarCallback | None]:
     stopper = StopOnSignal(stop)
     callbacks: list[BaseCallback] = [stopper, RewardTermsCallback()]
+    if cfg.pretrain.teacher and cfg.pretrain.critic_timesteps > 0:
+        callbacks.append(FreezeActor(cfg.pretrain.critic_timesteps))
     if cfg.checkpoint_every > 0:
         callbacks.append(CheckpointEvery(record, max(1, cfg.checkpoint_every // cfg.num_envs)))
     bar = ProgressBarCallback() if cfg.progress_bar else None
@@ -133,13 +155,42 @@ def _forced(record: RunRecord, model: PPO, signum: int) -> TrainingInterrupted:
     )
 
 
-def _learn(model: PPO, cfg: TrainConfig, record: RunRecord, stop: SignalStop) -> bool:
-    """Run ``learn()`` to ``cfg.total_timesteps``; True if it finished, False if signalled."""
+def _imitate(model: PPO, cfg: TrainConfig, record: RunRecord, stop: SignalStop) -> None:
+    """DAgger from ``cfg.pretrain``'s teacher before PPO (``training.imitation``), logged to
+    TensorBoard under ``pretrain/``. A signal during it ends the run with no checkpoint
+    (a partly imitated actor is not a state to resume from): it raises
+    ``TrainingInterrupted`` saying to start again."""
+
+    def log(row: dict[str, float]) -> None:
+        for key, value in row.items():
+            model.logger.record(f"pretrain/{key}", value)
+        model.logger.dump(step=int(row["round"]))
+
+    rows = dagger(model, cfg, log=log, should_stop=lambda: stop.signum is not None)
+    if stop.signum is not None:
+        name = signal.Signals(stop.signum).name
+        record.end_session("interrupted")
+        record.write(state="interrupted", timesteps=0, signal=name)
+        raise TrainingInterrupted(
+            stop.signum,
+            f"interrupted by {name} while imitating the teacher, before PPO; nothing to "
+            f"resume: {train_again_command(record.run_dir)}",
+        )
+    print(imitation_summary(rows))
+
+
+def _learn(
+    model: PPO, cfg: TrainConfig, record: RunRecord, stop: SignalStop, imitate: bool
+) -> bool:
+    """Imitate the teacher first if ``imitate``, then run ``learn()`` to
+    ``cfg.total_timesteps``; True if it finished, False if signalled."""
     callbacks, stopper, bar = _callbacks(cfg, record, stop)
     outputs = ["stdout", "tensorboard"] if cfg.verbose >= 1 else ["tensorboard"]
     # One curve per run folder, tb/PPO_1, also for a resumed run (SB3's own numbering would
     # give a branch PPO_0 and cannot tell a branch from a continuation).
     model.set_logger(configure(str(record.run_dir / "tb" / f"{TB_NAME}_1"), outputs))
+    if imitate:
+        _imitate(model, cfg, record, stop)
     try:
         model.learn(
             total_timesteps=cfg.total_timesteps - model.num_timesteps,
@@ -203,7 +254,9 @@ def _run(
         start = model.num_timesteps
         record = RunRecord.start(run_dir, cfg, start, resume, in_place)
         t0 = time.perf_counter()
-        finished = _learn(model, cfg, record, stop)
+        finished = _learn(
+            model, cfg, record, stop, imitate=resume is None and bool(cfg.pretrain.teacher)
+        )
     except ForcedStop as e:
         if record is None:
             name = signal.Signals(e.signum).name
