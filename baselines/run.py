@@ -1,25 +1,35 @@
-"""``swarm-env run``: the rule policy on one scenario, with its video, figures and metrics.
+"""The film and score of one policy on one scenario: the parts of ``swarm-env run``.
 
-It writes, into one output folder: a video of the episode (robots coloured by the
-behaviour they ran), the paper's Fig. 8 plot (robots with k = 0…6 neighbours at d_u over
-time), the number of swarms over time and a metrics summary (``metrics.json``), and prints
-the summary and the folder it wrote. The folder follows the rule of every ``swarm-env``
-command (``swarm_env.clitools``): ``--out`` (default ``runs/run-SCENARIO-nN-seedS``) if it
-is absent or empty, else the next free ``_2``, ``_3`` ... beside it, unless ``--overwrite``.
+``swarm-env run --policy SPEC`` runs one episode of a policy (default ``rules``, the
+paper's rule controller) and writes, into one output folder: a video of the episode, the
+paper's Fig. 8 plot (robots with k = 0…6 neighbours at d_u over time), the number of swarms
+over time and a metrics summary (``metrics.json``), and prints the summary and the folder it
+wrote. Every policy gets the same files from the same code. In the video a policy that
+reports its behaviours (the rules: ``behaviors`` and ``last_behavior``) has its robots
+coloured by behaviour, named in a legend under the picture; any other policy's robots are
+drawn in one colour, under a legend that names the policy.
+
+The folder follows the rule of every ``swarm-env`` command (``swarm_env.clitools``):
+``--out`` (default ``runs/run-SCENARIO-nN-seedS`` for the rules,
+``runs/run-POLICY-SCENARIO-nN-seedS`` for another policy) if it is absent or empty, else the
+next free ``_2``, ``_3`` ... beside it, unless ``--overwrite``.
+
+The command itself is ``training.run``: a policy spec may name a learned model, and only the
+training layer knows how to load one. So the turn of a spec into a policy is passed in
+(``PolicyResolver``) and this module, like all of ``baselines``, never imports ``training``.
 """
 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from baselines.commands import check_video_backend, env_params
-from baselines.lee_chong import LeeChongPolicy
 from baselines.plots import plot_neighbor_counts, plot_series
 from swarm_env.clitools import (
     CommandError,
@@ -31,7 +41,7 @@ from swarm_env.clitools import (
     positive_float,
     positive_int,
 )
-from swarm_env.episode import EpisodeRecord, run_episode, write_json
+from swarm_env.episode import EpisodeRecord, Policy, PolicyFactory, run_episode, write_json
 from swarm_env.params import ACTIVATIONS, FRAMES
 from swarm_env.scenarios import SCENARIOS
 
@@ -39,13 +49,35 @@ FILES = ("fig8_neighbors_at_du.png", "swarms.png", "metrics.json")
 VIDEO_FPS_PER_STEP = 20  # frames per second x frame_every: plays at twice real time (dt 0.1 s)
 
 
+class ResolvedPolicy(NamedTuple):
+    """The policy a ``--policy`` spec names, ready for the run's one episode."""
+
+    factory: PolicyFactory  # makes the policy (seeded for the episode) for an env
+    name: str  # in the default folder name and the titles: "rules", "model-RUN", ...
+
+
+PolicyResolver = Callable[[str, int], ResolvedPolicy]
+"""``(spec, episode seed) -> ResolvedPolicy``; raises ``ValueError`` (a bad spec, a model
+that cannot be loaded) or ``FileNotFoundError`` (a missing model file), naming the spec."""
+
+RULES = "rules"  # the default policy, whose folder name carries no policy part
+
+
 def run_parser() -> argparse.ArgumentParser:
     p = Parser(
         prog="swarm-env run",
-        description="Run the paper's rule controller on one scenario and write its video, "
-        "figures and metrics into one folder: --out (default runs/run-SCENARIO-nN-seedS) if "
-        "it is absent or empty, else the next free --out_2, _3 ... beside it (--overwrite: "
+        description="Run one policy (default: the paper's rule controller) on one scenario and "
+        "write its video, figures and metrics into one folder: --out (default "
+        "runs/run-SCENARIO-nN-seedS, or runs/run-POLICY-SCENARIO-nN-seedS for another policy) "
+        "if it is absent or empty, else the next free --out_2, _3 ... beside it (--overwrite: "
         "write into --out as it is). Prints the summary and the folder.",
+    )
+    p.add_argument(
+        "--policy",
+        default=RULES,
+        metavar="SPEC",
+        help="rules (default), random, zero, or model:PATH for a saved SB3 model: its .zip or a "
+        "training run folder holding model.zip (needs the train extra)",
     )
     p.add_argument("--scenario", default="fig7", choices=sorted(SCENARIOS))
     p.add_argument("--n-robots", type=positive_int, default=100)
@@ -65,8 +97,11 @@ def run_parser() -> argparse.ArgumentParser:
 
 @dataclass(frozen=True)
 class RunPlan:
-    """A validated ``swarm-env run``: the episode to run and the folder to write."""
+    """A validated ``swarm-env run``: the policy, the episode to run and the folder to write."""
 
+    policy: str  # the spec as given, e.g. "rules" or "model:runs/x"
+    policy_name: str  # ResolvedPolicy.name
+    factory: PolicyFactory
     env_kwargs: dict[str, Any]
     seed: int
     out: Path
@@ -75,8 +110,13 @@ class RunPlan:
     progress: bool
 
 
-def plan_run(args: argparse.Namespace) -> RunPlan:
-    """Check every input and the output folder, before any work; ``CommandError`` if bad."""
+def plan_run(args: argparse.Namespace, resolve: PolicyResolver) -> RunPlan:
+    """Check every input and the output folder, before any work; ``CommandError`` if bad.
+
+    The policy is resolved and built once on an env of the run (not reset, so no episode
+    starts), so that a missing model file, a missing train extra or a model trained for
+    other observations is refused here, before the folder is chosen.
+    """
     env_kwargs: dict[str, Any] = {
         "scenario": args.scenario,
         "n_robots": args.n_robots,
@@ -89,11 +129,16 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         env_kwargs["max_cycles"] = args.max_cycles
     env_params(env_kwargs)  # the env's own bounds (e.g. sensing_radius against d_u)
     check_video_backend(args.video)
-    default = Path("runs") / f"run-{args.scenario}-n{args.n_robots}-seed{args.seed}"
+    policy = resolve_checked(resolve, args.policy, args.seed, env_kwargs)
+    tag = "" if policy.name == RULES else f"{policy.name}-"
+    default = Path("runs") / f"run-{tag}{args.scenario}-n{args.n_robots}-seed{args.seed}"
     out = output_dir(args.out or default, overwrite=args.overwrite, what="--out")
     video_file = () if args.video == "none" else (f"episode.{args.video}",)
     check_targets(out, [*video_file, *FILES])
     return RunPlan(
+        policy=args.policy,
+        policy_name=policy.name,
+        factory=policy.factory,
         env_kwargs=env_kwargs,
         seed=args.seed,
         out=out,
@@ -103,42 +148,93 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     )
 
 
-def run_rules(plan: RunPlan) -> tuple[EpisodeRecord, list[np.ndarray]]:
-    """The episode of ``LeeChongPolicy``; a value the env refuses is a ``CommandError``."""
+def resolve_checked(
+    resolve: PolicyResolver, spec: str, seed: int, env_kwargs: dict[str, Any]
+) -> ResolvedPolicy:
+    """``resolve(spec, seed)``, its policy built once on an env of ``env_kwargs`` (never
+    reset); any fault of either is a ``CommandError``."""
+    from swarm_env import flocking_v0
+
     try:
-        return run_episode(
+        policy = resolve(spec, seed)
+        probe = flocking_v0.parallel_env(**env_kwargs)
+        try:
+            policy.factory(probe)
+        finally:
+            probe.close()
+    except (FileNotFoundError, ValueError) as e:
+        raise CommandError(str(e)) from None
+    return policy
+
+
+@dataclass
+class RunResult:
+    """The run's episode: its record, its frames and the behaviour names of its policy."""
+
+    record: EpisodeRecord
+    frames: list[np.ndarray]
+    behaviors: tuple[str, ...]  # index = behaviour code; () for a policy that reports none
+
+
+def run_policy(plan: RunPlan) -> RunResult:
+    """The episode of the plan's policy; a value the env or the policy refuses is a
+    ``CommandError``."""
+    made: list[Policy] = []
+
+    def factory(env: Any) -> Policy:
+        made.append(plan.factory(env))
+        return made[-1]
+
+    try:
+        rec, frames = run_episode(
             plan.env_kwargs,
             plan.seed,
-            LeeChongPolicy,
+            factory,
             frame_every=plan.frame_every,
             progress=plan.progress,
         )
-    except ValueError as e:
+    except ValueError as e:  # a policy that breaks the API mid-episode names itself
         raise CommandError(str(e)) from None
+    behaviors = tuple(str(b) for b in getattr(made[0], "behaviors", ())) if made else ()
+    return RunResult(rec, frames, behaviors)
 
 
-def write_run(plan: RunPlan, rec: EpisodeRecord, frames: Sequence[np.ndarray]) -> list[Path]:
+def write_run(plan: RunPlan, result: RunResult) -> list[Path]:
     """Make the folder (only now: a failed run leaves none) and write the run's files."""
     out = plan.out
     out.mkdir(parents=True, exist_ok=True)
+    rec = result.record
     written = []
-    if frames:
-        from swarm_env.render import save_video
+    if result.frames:
+        from swarm_env.render import add_legend, legend_strip, palette_legend, save_video
 
         fps = max(1, round(VIDEO_FPS_PER_STEP / plan.frame_every))
-        written.append(save_video(frames, out / f"episode.{plan.video}", fps=fps))
-    title = run_title(rec)
+        how = "   behaviour:" if result.behaviors else "   (one colour: it reports no behaviours)"
+        title = f"policy: {plan.policy_name}{how}"
+        strip = legend_strip(
+            result.frames[0].shape[1], palette_legend(result.behaviors), title=title
+        )
+        framed = (add_legend(frame, strip) for frame in result.frames)
+        written.append(save_video(framed, out / f"episode.{plan.video}", fps=fps))
+    title = run_title(rec, plan.policy_name)
     written.append(plot_neighbor_counts([rec], out / "fig8_neighbors_at_du.png", title))
     written.append(
         plot_series([rec], "n_components", "number of swarms", out / "swarms.png", title)
     )
-    doc = {"summary": rec.summary(), "series": rec.__dict__}
+    doc = {
+        "policy": plan.policy,
+        "behaviors": list(result.behaviors),  # the names of behavior_counts' columns
+        "summary": rec.summary(),
+        "series": rec.__dict__,
+    }
     written.append(write_json(out / "metrics.json", doc))
     return written
 
 
-def run_title(rec: EpisodeRecord) -> str:
-    return f"{rec.scenario}, N = {rec.n_robots}, SB = {rec.sensing_radius:g} d_u, seed {rec.seed}"
+def run_title(rec: EpisodeRecord, policy: str | None = None) -> str:
+    """The scenario, N, SB and the seed of a run, after ``policy`` (the figures' title)."""
+    where = f"{rec.scenario}, N = {rec.n_robots}, SB = {rec.sensing_radius:g} d_u, seed {rec.seed}"
+    return f"{policy}: {where}" if policy else where
 
 
 def print_summary(summary: dict[str, Any]) -> None:
@@ -168,12 +264,14 @@ def _fmt_or_never(value: float | None, fmt: str) -> str:
     return "never" if value is None else fmt.format(value)
 
 
-def run_main(argv: Sequence[str] | None = None) -> int:
-    """``swarm-env run``: plan (all checks), run the episode, write, print."""
-    plan = plan_run(run_parser().parse_args(argv))
-    rec, frames = run_rules(plan)
-    written = write_run(plan, rec, frames)
-    print(f"\nLee-Chong rule policy: {run_title(rec)}")
-    print_summary(rec.summary())
+def run_command(argv: Sequence[str] | None, resolve: PolicyResolver) -> int:
+    """``swarm-env run`` with ``resolve`` turning ``--policy`` into a policy: plan (all
+    checks), run the episode, write, print."""
+    plan = plan_run(run_parser().parse_args(argv), resolve)
+    result = run_policy(plan)
+    written = write_run(plan, result)
+    who = "Lee-Chong rule policy" if plan.policy == RULES else f"policy {plan.policy}"
+    print(f"\n{who}: {run_title(result.record)}")
+    print_summary(result.record.summary())
     print(f"\nwrote {plan.out}/: " + ", ".join(p.name for p in written))
     return 0

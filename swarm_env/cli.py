@@ -20,7 +20,7 @@ from swarm_env.checks import did_you_mean
 from swarm_env.clitools import CommandError
 
 COMMANDS: dict[str, tuple[str, str]] = {
-    "run": ("baselines.run", "run the rule policy on one scenario and write figures"),
+    "run": ("training.run", "film and score one policy (default: the rules) on one scenario"),
     "reproduce": ("baselines.reproduce", "rerun the paper's experiments (§5)"),
     "sweep": ("baselines.sweep", "run the rule controller over a grid of its choices"),
     "bench": ("training.bench", "measure speed; --peers times VMAS and MPE2 too"),

@@ -486,6 +486,98 @@ def _draw_goal_arrow(image: np.ndarray, font: Any, goal: np.ndarray) -> None:
     _draw_on_crop(image, box, paint)
 
 
+# ---- legend --------------------------------------------------------------------------------
+Legend = Sequence[tuple[str, tuple[int, int, int]]]
+"""Legend entries: (name, RGB colour) pairs, in the order they are shown."""
+
+
+def palette_legend(names: Sequence[str]) -> list[tuple[str, tuple[int, int, int]]]:
+    """The legend of labels ``0 .. len(names) - 1`` as :func:`render_frame` colours them.
+
+    ``names[k]`` names label ``k`` (e.g. a policy's behaviour codes); the colour is
+    ``PALETTE[k % len(PALETTE)]``, the one a robot labelled ``k`` is drawn in.
+    """
+    rgb = [(int(r), int(g), int(b)) for r, g, b in PALETTE.tolist()]
+    return [(str(name), rgb[k % len(rgb)]) for k, name in enumerate(names)]
+
+
+def legend_strip(width: int, entries: Legend, title: str = "") -> np.ndarray:
+    """A ``(h, width, 3)`` ``uint8`` strip showing ``title`` then a disc and name per entry.
+
+    The items are laid out left to right and wrap onto further rows when the width is
+    used up, so nothing is lost on a narrow frame; an item wider than the strip is cut at
+    its right edge. The text size grows with ``width`` (13 px at 640 px) so that the legend
+    stays readable in a GIF viewed at its own size. Stack it under frames of that width with
+    :func:`add_legend`.
+    """
+    from PIL import Image, ImageDraw, ImageFont
+
+    width = int(width)
+    if width < 16:
+        raise ValueError(f"width must be >= 16, got {width!r}")
+    colours: list[tuple[int, ...]] = []
+    for name, colour in entries:
+        values = np.asarray(colour)
+        if not (
+            values.shape == (3,)
+            and np.issubdtype(values.dtype, np.integer)
+            and ((values >= 0) & (values <= 255)).all()
+        ):
+            raise ValueError(f"legend colour of {name!r} must be 3 ints in 0..255, got {colour!r}")
+        colours.append(tuple(int(c) for c in values))
+    font = ImageFont.load_default(size=max(10, round(width / 48)))
+    _, top, _, bottom = (math.ceil(v) for v in font.getbbox("Hgy"))
+    text_h = bottom - top
+    pad = max(4, text_h // 2)
+    disc = text_h  # the swatch diameter: as tall as the text
+    gap = 2 * pad  # between items
+    # Items as (text, swatch colour or None for the title, width in pixels).
+    items: list[tuple[str, tuple[int, ...] | None, int]] = []
+    if title:
+        items.append((title, None, math.ceil(font.getlength(title))))
+    for (name, _), swatch in zip(entries, colours):
+        items.append((name, swatch, disc + pad // 2 + math.ceil(font.getlength(name))))
+    rows: list[list[tuple[str, tuple[int, ...] | None, int]]] = [[]]
+    used = pad
+    for item in items:
+        if rows[-1] and used + item[2] + pad > width:
+            rows.append([])
+            used = pad
+        rows[-1].append(item)
+        used += item[2] + gap
+    row_h = text_h + pad
+    strip = Image.new("RGB", (width, len(rows) * row_h + pad), BACKGROUND)
+    draw = ImageDraw.Draw(strip)
+    draw.line((0, 0, width, 0), fill=OBSTACLE_OUTLINE, width=1)  # sets it off from the frame
+    for r, row in enumerate(rows):
+        x, y = pad, pad + r * row_h
+        for text, fill, item_w in row:
+            if fill is not None:
+                draw.ellipse((x, y, x + disc, y + disc), fill=fill)
+                draw.text((x + disc + pad // 2, y - top), text, fill=TEXT_COLOR, font=font)
+            else:
+                draw.text((x, y - top), text, fill=TEXT_COLOR, font=font)
+            x += item_w + gap
+    return np.asarray(strip, dtype=np.uint8).copy()
+
+
+def add_legend(frame: np.ndarray, strip: np.ndarray) -> np.ndarray:
+    """``frame`` with ``strip`` (from :func:`legend_strip`, of the frame's width) below it.
+
+    The legend goes under the picture, not over it, so that it never hides a robot.
+    """
+    frame = np.asarray(frame)
+    if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
+        raise ValueError(
+            f"frame must be a uint8 array of shape (H, W, 3), got {frame.dtype} {frame.shape}"
+        )
+    if strip.ndim != 3 or strip.shape[1:] != frame.shape[1:]:
+        raise ValueError(
+            f"legend strip of shape {strip.shape} does not fit a frame of shape {frame.shape}"
+        )
+    return np.concatenate([frame, strip], axis=0)
+
+
 # ---- human window --------------------------------------------------------------------------
 class HumanViewer:
     """A pygame window showing frames; created lazily on the first :meth:`show`.

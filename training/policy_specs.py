@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import tomllib
 import warnings
 from collections.abc import Callable, Mapping
@@ -26,10 +27,12 @@ from baselines.simple import RandomPolicy, ZeroPolicy
 from swarm_env.episode import Policy, PolicyFactory
 from swarm_env.params import FlockingParams
 from training.run_folder import (
+    CHECKPOINTS,
     MODEL_FILE,
     STATUS_FILE,
     read_status,
     resume_command,
+    run_dir_of,
     train_again_command,
 )
 
@@ -252,6 +255,24 @@ def policy_from_spec(spec: str) -> PolicyFactory:
         f"unknown policy {spec!r}; use one of {sorted(BUILTIN_POLICIES)}, "
         f"'{MODEL_PREFIX}PATH' or a path ending in .zip"
     )
+
+
+def policy_name(spec: str) -> str:
+    """A short name of a policy spec, fit for a folder name: a built-in's own name, or
+    ``model-RUN`` for a run's ``model.zip`` (``model-RUN-model_<T>_steps`` for one of its
+    checkpoints, ``model-STEM`` for any other zip). Raises as ``resolve_model_path``."""
+    if spec in BUILTIN_POLICIES:
+        return spec
+    path = resolve_model_path(spec).resolve()
+    if path.name == MODEL_FILE:
+        name = path.parent.name
+    elif path.parent.name == CHECKPOINTS:
+        name = f"{run_dir_of(path).name}-{path.stem}"
+    else:
+        name = path.stem
+    # Only characters that are safe in a folder name on every system.
+    cleaned = re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._")
+    return f"model-{cleaned}" if cleaned else "model"
 
 
 class CheckedPolicy:
