@@ -7,6 +7,7 @@ margin of 10 px and a scale of 30 px per world unit, so world (x, y) falls in pi
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -25,6 +26,9 @@ from swarm_env.render import (
     SENSING_COLOR,
     HumanViewer,
     RenderSpec,
+    add_legend,
+    legend_strip,
+    palette_legend,
     render_frame,
     save_video,
     world_bounds,
@@ -101,6 +105,74 @@ def test_labels_map_to_palette_modulo_its_length() -> None:
     assert tuple(frame[100, 100]) == tuple(PALETTE[1])
     assert tuple(frame[pixel(1.5, 1.5)]) == tuple(PALETTE[10 % len(PALETTE)])
     assert count(frame, ROBOT_COLOR) == 0
+
+
+def test_palette_legend_gives_the_colour_each_label_is_drawn_in() -> None:
+    names = [f"label {k}" for k in range(len(PALETTE) + 2)]  # wraps round the palette
+    legend = palette_legend(names)
+    assert [name for name, _ in legend] == names
+    labels = np.arange(len(names))
+    positions = np.c_[np.linspace(-2.5, 2.5, len(names)), np.zeros(len(names))]
+    frame = render_frame(spec_of(positions, colors=labels), size=SIZE)
+    for (x, y), (_, colour) in zip(positions, legend):
+        assert tuple(frame[pixel(x, y)]) == colour
+
+
+def test_legend_strip_shows_the_title_and_a_swatch_of_each_colour() -> None:
+    entries = palette_legend(["maintenance", "partition", "unification", "isolated"])
+    strip = legend_strip(640, entries, title="policy: rules")
+    assert strip.dtype == np.uint8 and strip.ndim == 3 and strip.shape[1:] == (640, 3)
+    for _, colour in entries:
+        assert count(strip, colour) > 20, colour
+    # Text is drawn left to right: the title first, in black, before any swatch.
+    dark = np.flatnonzero(np.all(strip < 60, axis=-1).any(axis=0))
+    first_swatch = min(
+        int(np.flatnonzero(np.all(strip == colour, axis=-1).any(axis=0))[0])
+        for _, colour in entries
+    )
+    assert dark.size and dark[0] < first_swatch
+    # Without entries only the title is drawn; without either the strip is blank but for
+    # the line that sets it off from the frame.
+    titled = legend_strip(640, [], title="policy: zero")
+    assert all(count(titled, colour) == 0 for _, colour in entries) and ink(titled[2:]) > 0
+    assert ink(legend_strip(640, [])[2:]) == 0
+
+
+def test_legend_strip_wraps_onto_more_rows_when_narrow_and_keeps_every_entry() -> None:
+    entries = palette_legend(["maintenance", "partition", "unification", "isolated"])
+    wide = legend_strip(640, entries, title="policy: rules")
+    narrow = legend_strip(160, entries, title="policy: rules")
+    assert narrow.shape[0] > wide.shape[0]
+    for _, colour in entries:
+        assert count(narrow, colour) > 0, colour
+
+
+@pytest.mark.parametrize(
+    ("colour", "width", "message"),
+    [
+        ((0, 0, 256), 640, "colour of 'x' must be 3 ints in 0..255"),
+        ((0.5, 0, 0), 640, "colour of 'x' must be 3 ints in 0..255"),
+        ((1, 2), 640, "colour of 'x' must be 3 ints in 0..255"),
+        ((1, 2, 3), 8, "width must be >= 16"),
+    ],
+)
+def test_legend_strip_refuses_a_bad_colour_or_width(
+    colour: tuple[int, int, int], width: int, message: str
+) -> None:
+    with pytest.raises(ValueError, match=re.escape(message)):
+        legend_strip(width, [("x", colour)])
+
+
+def test_add_legend_puts_the_strip_under_the_frame_untouched() -> None:
+    frame = render_frame(spec_of([[0, 0]], caption="t = 1 s"), size=SIZE)
+    strip = legend_strip(SIZE[0], palette_legend(["a", "b"]))
+    framed = add_legend(frame, strip)
+    assert framed.shape == (SIZE[1] + strip.shape[0], SIZE[0], 3)
+    assert np.array_equal(framed[: SIZE[1]], frame) and np.array_equal(framed[SIZE[1] :], strip)
+    with pytest.raises(ValueError, match="does not fit"):
+        add_legend(frame, legend_strip(SIZE[0] + 1, []))
+    with pytest.raises(ValueError, match="frame must be"):
+        add_legend(frame[..., 0], strip)
 
 
 def test_obstacle_region_is_grey_and_outside_is_not() -> None:

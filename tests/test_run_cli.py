@@ -1,18 +1,30 @@
-"""``swarm-env run`` (the quick start's main job) end to end on a small swarm, the output
-rule of ``run``, ``reproduce`` and ``sweep``, and ``reproduce --quick`` (slow)."""
+"""``swarm-env run`` (the quick start's main job) end to end on a small swarm, for the rules
+and the built-in comparators (learned models: ``test_run_models.py``), the legend of its
+video, the output rule of ``run``, ``reproduce`` and ``sweep``, and ``reproduce --quick``
+(slow)."""
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from baselines import BEHAVIORS
 from baselines import reproduce as R
+from baselines.simple import RandomPolicy
 from swarm_env.cli import main
-from swarm_env.episode import to_jsonable
+from swarm_env.episode import run_episode, to_jsonable
+from swarm_env.render import PALETTE, ROBOT_COLOR
+from training.policy_specs import policy_name
+
+ROOT = Path(__file__).resolve().parents[1]
+FRAME_SIZE = 640  # the env's rgb_array frames are 640 x 640; the legend goes below
 
 TINY = ["--n-robots", "6", "--max-cycles", "10", "--video", "none", "--no-progress"]
 
@@ -36,6 +48,140 @@ def test_run_writes_its_figures_video_and_a_loadable_metrics_file(
     assert sum(summary["final_neighbor_histogram"]) == 12
     printed = capsys.readouterr().out
     assert "Lee-Chong rule policy" in printed and "metrics.json" in printed
+
+
+def gif_frames(path: Path) -> np.ndarray:
+    import imageio.v3 as iio
+
+    return np.asarray(iio.imread(path, index=None))[..., :3]
+
+
+def pixels_of(frames: np.ndarray, colour: tuple[int, int, int] | np.ndarray) -> int:
+    return int(np.all(frames == np.asarray(colour, dtype=np.uint8), axis=-1).sum())
+
+
+def test_the_rules_video_colours_robots_by_behaviour_under_a_legend_of_the_colours(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "run"
+    argv = ["run", "--n-robots", "12", "--max-cycles", "20", "--frame-every", "10"]
+    assert main([*argv, "--no-progress", "--out", str(out)]) == 0
+    frames = gif_frames(out / "episode.gif")
+    assert frames.shape[1] > FRAME_SIZE and frames.shape[2] == FRAME_SIZE
+    picture, legend = frames[:, :FRAME_SIZE], frames[:, FRAME_SIZE:]
+    # One swatch per behaviour, in the colour its robots are drawn in (exact: a GIF keeps
+    # these few colours), and the legend is the same under every frame.
+    for code in range(len(BEHAVIORS)):
+        assert pixels_of(legend[0], PALETTE[code]) > 20, BEHAVIORS[code]
+    assert all(np.array_equal(legend[0], other) for other in legend[1:])
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["policy"] == "rules" and doc["behaviors"] == list(BEHAVIORS)
+    # Robots of a behaviour used in the last frame's step are drawn in its colour.
+    used = [code for code, n in enumerate(doc["series"]["behavior_counts"][-1]) if n]
+    assert used and all(pixels_of(picture[-1], PALETTE[code]) > 0 for code in used)
+
+
+@pytest.mark.parametrize("policy", ["zero", "random"])
+def test_a_comparator_gets_the_same_files_in_a_folder_named_after_it(
+    policy: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    argv = ["run", "--policy", policy, "--n-robots", "6", "--max-cycles", "10"]
+    assert main([*argv, "--seed", "3", "--frame-every", "5", "--no-progress"]) == 0
+    out = Path("runs") / f"run-{policy}-fig7-n6-seed3"
+    names = {"episode.gif", "fig8_neighbors_at_du.png", "swarms.png", "metrics.json"}
+    assert {p.name for p in out.iterdir()} == names
+    assert all((out / name).stat().st_size > 0 for name in names)
+    printed = capsys.readouterr().out
+    assert f"policy {policy}: fig7, N = 6" in printed and f"wrote {out}/" in printed
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["policy"] == policy and doc["behaviors"] == []
+    assert doc["summary"]["steps"] == 10 and sum(doc["summary"]["final_neighbor_histogram"]) == 6
+    # Robots in one colour, a legend that names the policy and shows no behaviour swatch.
+    frames = gif_frames(out / "episode.gif")
+    assert pixels_of(frames[:, :FRAME_SIZE], ROBOT_COLOR) > 0
+    for code in (1, 3):  # partition and isolated (unification's green is the goal's too)
+        assert pixels_of(frames, PALETTE[code]) == 0
+    legend = frames[0, FRAME_SIZE:]
+    assert pixels_of(legend, ROBOT_COLOR) == 0 and np.all(legend < 60, axis=-1).sum() > 30
+    # The episode is the policy's, seeded by --seed: the same as run directly.
+    env_kwargs = {"scenario": "fig7", "n_robots": 6, "max_cycles": 10}
+    if policy == "random":
+        rec, _ = run_episode(env_kwargs, 3, lambda env: RandomPolicy(env, seed=3))
+        assert doc["summary"] == to_jsonable(rec.summary())
+    else:
+        assert doc["series"]["goal_progress"] == [0.0] * len(doc["series"]["t"])
+
+
+def test_policy_name_names_the_run_a_model_comes_from(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Only the files' existence is read here, so empty files stand in for models."""
+    run = tmp_path / "my run"
+    (run / "checkpoints").mkdir(parents=True)
+    for file in (run / "model.zip", run / "checkpoints" / "model_512_steps.zip"):
+        file.write_bytes(b"")
+    (tmp_path / "loose.zip").write_bytes(b"")
+    assert [policy_name(p) for p in ("rules", "random", "zero")] == ["rules", "random", "zero"]
+    assert policy_name(f"model:{run}") == "model-my_run"
+    assert policy_name(f"model:{run}/model.zip") == "model-my_run"
+    assert policy_name(str(run / "model.zip")) == "model-my_run"
+    checkpoint = f"model:{run}/checkpoints/model_512_steps.zip"
+    assert policy_name(checkpoint) == "model-my_run-model_512_steps"
+    assert policy_name(f"model:{tmp_path / 'loose.zip'}") == "model-loose"
+    monkeypatch.chdir(run)
+    assert policy_name("model:.") == "model-my_run"
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        policy_name(f"model:{tmp_path / 'absent'}")
+
+
+def test_a_bad_policy_is_one_line_before_any_work(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "empty_run").mkdir()
+    cases = [
+        ("rulez", "unknown policy 'rulez'"),
+        ("model:nowhere", "model file 'nowhere' does not exist"),
+        ("nowhere.zip", "model file 'nowhere.zip' does not exist"),
+        ("model:empty_run", "empty_run/model.zip' does not exist"),
+    ]
+    for spec, needle in cases:
+        assert main(["run", "--policy", spec, *TINY]) == 2, spec
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("swarm-env run: ") and needle in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty_run"]  # no run folder
+
+
+def test_a_model_without_the_train_extra_says_what_to_install_in_one_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "model.zip").write_bytes(b"")  # found, so the next check is SB3's import
+    monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # import fails, as uninstalled
+    assert main(["run", "--policy", "model:model.zip", *TINY]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert "stable-baselines3 is not installed" in err and "[train]" in err
+    assert [p.name for p in tmp_path.iterdir()] == ["model.zip"]
+
+
+def test_run_works_without_torch_and_sb3_and_never_imports_them(tmp_path: Path) -> None:
+    """What a user has after ``pip install -e .`` alone: torch and SB3 cannot be imported."""
+    code = (
+        "import sys\n"
+        "for name in ('torch', 'stable_baselines3', 'supersuit', 'tensorboard'):\n"
+        "    sys.modules[name] = None\n"
+        "from swarm_env.cli import main\n"
+        f"rc = main(['run', *{TINY!r}, '--out', {str(tmp_path / 'run')!r}])\n"
+        "print('rc', rc)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path
+    )
+    assert done.returncode == 0 and "rc 0" in done.stdout, done.stderr
+    assert (tmp_path / "run" / "metrics.json").is_file()
 
 
 def test_to_jsonable_turns_arrays_and_numpy_scalars_into_plain_json() -> None:
