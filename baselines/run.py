@@ -88,7 +88,7 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-cycles", type=positive_int, default=None, help="steps (default 1000)")
     p.add_argument("--activation", default="synchronous", choices=ACTIVATIONS)
     p.add_argument("--frame", default="goal", choices=FRAMES)
-    add_output_arguments(p, "runs/run-SCENARIO-nN-seedS")
+    add_output_arguments(p, "runs/run-[POLICY-]SCENARIO-nN-seedS")
     p.add_argument("--video", default="gif", choices=["gif", "mp4", "none"])
     p.add_argument("--frame-every", type=positive_int, default=5, help="render every k-th step")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

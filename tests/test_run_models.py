@@ -57,10 +57,17 @@ def test_a_model_gets_the_rules_files_in_a_folder_named_after_its_run(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     import imageio.v3 as iio
+    import torch
 
     monkeypatch.chdir(tmp_path)
     spec = f"model:{runs['default']}"
-    assert main(["run", "--policy", spec, *TINY, "--frame-every", "5"]) == 0
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        assert main(["run", "--policy", spec, *TINY, "--frame-every", "5"]) == 0
+        assert torch.get_num_threads() == 1  # as in training: a thread per core is slower
+    finally:
+        torch.set_num_threads(threads)
     out = Path("runs") / "run-model-default-fig7-n6-seed0"
     assert {p.name for p in out.iterdir()} == FILES
     assert all((out / name).stat().st_size > 0 for name in FILES)

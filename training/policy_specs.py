@@ -7,7 +7,8 @@ policy``, the contract of ``swarm_env.episode.PolicyFactory``; every fault of a 
 unknown name, a missing or unloadable file) is found here, before any episode runs.
 
 ``checked_factory`` wraps a factory so that a policy which raises, or returns actions the
-env rejects, becomes a ``PolicyError`` naming the policy.
+env rejects, becomes a ``PolicyError`` naming the policy. ``policy_name`` gives a spec a
+short name fit for a folder (``swarm-env run`` names its output after it).
 """
 
 from __future__ import annotations
