@@ -1,9 +1,9 @@
 """The ``swarm-env`` command: one entry point, one module per subcommand.
 
 Each subcommand lives in its own module with a ``main(argv) -> int`` and is imported only
-when called, so ``swarm-env run`` imports torch only to run a learned model. The commands are named here by
-module path and imported by name, so ``swarm_env`` itself imports nothing from
-``baselines`` or ``training`` (the layers contract in ``pyproject.toml`` checks it).
+when called, so ``swarm-env run`` imports torch only to run a learned model. The commands
+are named here by module path and imported by name, so ``swarm_env`` itself imports nothing
+from ``baselines`` or ``training`` (the layers contract in ``pyproject.toml`` checks it).
 
 A command reports a bad input by raising ``swarm_env.clitools.CommandError``: it is
 printed as one line, ``swarm-env CMD: message``, and the exit status is 2. Ctrl-C outside a
