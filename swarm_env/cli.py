@@ -1,9 +1,9 @@
 """The ``swarm-env`` command: one entry point, one module per subcommand.
 
 Each subcommand lives in its own module with a ``main(argv) -> int`` and is imported only
-when called, so ``swarm-env run`` never imports torch. The commands are named here by
-module path and imported by name, so ``swarm_env`` itself imports nothing from
-``baselines`` or ``training`` (the layers contract in ``pyproject.toml`` checks it).
+when called, so ``swarm-env run`` imports torch only to run a learned model. The commands
+are named here by module path and imported by name, so ``swarm_env`` itself imports nothing
+from ``baselines`` or ``training`` (the layers contract in ``pyproject.toml`` checks it).
 
 A command reports a bad input by raising ``swarm_env.clitools.CommandError``: it is
 printed as one line, ``swarm-env CMD: message``, and the exit status is 2. Ctrl-C outside a
@@ -20,7 +20,7 @@ from swarm_env.checks import did_you_mean
 from swarm_env.clitools import CommandError
 
 COMMANDS: dict[str, tuple[str, str]] = {
-    "run": ("baselines.run", "run the rule policy on one scenario and write figures"),
+    "run": ("training.run", "film and score one policy (default: the rules) on one scenario"),
     "reproduce": ("baselines.reproduce", "rerun the paper's experiments (§5)"),
     "sweep": ("baselines.sweep", "run the rule controller over a grid of its choices"),
     "bench": ("training.bench", "measure speed; --peers times VMAS and MPE2 too"),
