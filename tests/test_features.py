@@ -158,3 +158,37 @@ def test_the_same_model_runs_at_any_number_of_robots(n_robots: int) -> None:
         actions, _ = model.predict(batch, deterministic=True)
         assert actions.shape == (n_robots, 2) and np.isfinite(actions).all()
         obs, *_ = env.step(dict(zip(env.agents, actions)))
+
+
+def test_a_model_runs_in_an_env_with_fewer_neighbour_slots() -> None:
+    from training.policy_specs import PolicyError, SB3Policy
+
+    cfg = load_config(
+        None,
+        [
+            "policy=attention",
+            "attention.embed_dim=8",
+            "attention.n_heads=2",
+            "n_worlds=1",
+            "env.n_robots=5",
+            "ppo.n_steps=4",
+            "ppo.batch_size=20",
+            "env.n_neighbors=8",
+        ],
+    )
+    venv = make_training_env(cfg, 0)
+    try:
+        model = make_model(cfg, venv)
+    finally:
+        venv.close()
+    env = flocking_v0.parallel_env(scenario="open", n_robots=30, n_neighbors=4)
+    obs, _ = env.reset(seed=0)
+    policy = SB3Policy(model, env)
+    actions = policy(obs)
+    batch = pad_observations(np.stack([obs[a] for a in env.agents]), 4, 32, 8)
+    expected, _ = model.predict(batch, deterministic=True)
+    np.testing.assert_array_equal(np.stack([actions[a] for a in env.agents]), expected)
+    # More slots than trained, or another lidar, is still refused.
+    for kwargs in ({"n_neighbors": 12}, {"n_neighbors": 4, "n_lidar_rays": 16}):
+        with pytest.raises(PolicyError, match="expects observations of shape"):
+            SB3Policy(model, flocking_v0.parallel_env(scenario="open", n_robots=30, **kwargs))

@@ -80,6 +80,11 @@ class SB3Policy:
     ``model.predict(batch, deterministic=True)``, which returns ``(N, 2)`` actions (already
     clipped to the action space by SB3). ``obs_normalizer`` (e.g. a loaded ``VecNormalize``'s
     ``normalize_obs``), if given, is applied first, for a model trained on normalised input.
+
+    A model whose features extractor reads the neighbour slots as a set
+    (``training.features.NeighborAttentionExtractor``) also runs in an env with fewer slots
+    K than it was trained with: the observations are padded with empty slots
+    (``training.features.pad_observations``). Any other difference of shape is refused.
     """
 
     def __init__(
@@ -89,9 +94,21 @@ class SB3Policy:
         name: str = "model",
         obs_normalizer: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> None:
-        obs_dim = env.unwrapped.params.obs_dim
+        params = env.unwrapped.params
+        obs_dim = params.obs_dim
         model_shape = tuple(getattr(model.observation_space, "shape", ()) or ())
-        if model_shape != (obs_dim,):
+        extractor = getattr(getattr(model, "policy", None), "features_extractor", None)
+        trained_k = getattr(extractor, "n_neighbors", None)
+        self.pad_to: int | None = None
+        if (
+            model_shape != (obs_dim,)
+            and isinstance(trained_k, int)
+            and getattr(extractor, "n_lidar_rays", None) == params.n_lidar_rays
+            and params.n_neighbors < trained_k
+        ):
+            self.pad_to = trained_k
+            self.n_neighbors, self.n_lidar_rays = params.n_neighbors, params.n_lidar_rays
+        elif model_shape != (obs_dim,):
             raise PolicyError(
                 f"policy {name!r} expects observations of shape {model_shape}, the env gives "
                 f"({obs_dim},): match n_neighbors/n_lidar_rays to the model's training config"
@@ -108,6 +125,10 @@ class SB3Policy:
         if not keys:
             return {}
         batch = np.stack([observations[a] for a in keys])
+        if self.pad_to is not None:
+            from training.features import pad_observations  # needs torch, as the model does
+
+            batch = pad_observations(batch, self.n_neighbors, self.n_lidar_rays, self.pad_to)
         if self.obs_normalizer is not None:
             batch = self.obs_normalizer(batch)
         actions, _ = self.model.predict(batch, deterministic=True)
