@@ -167,7 +167,7 @@ class PretrainConfig:
     rounds: int = 6
     steps: int = 200
     epochs: int = 4
-    batch_size: int = 2048
+    batch_size: int = 256
     learning_rate: float = 1e-3
     log_std: float = -1.5
     critic_timesteps: int = 500_000
