@@ -8,13 +8,16 @@ SB3's tests/test_vec_envs.py.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import VecMonitor
@@ -23,7 +26,7 @@ from swarm_env import flocking_v0
 from swarm_env.obstacles import Obstacle
 from swarm_env.rewards import TERMS
 from swarm_env.scenarios import Scenario
-from training.vec_env import FlockingVecEnv
+from training.vec_env import THREAD_VARIABLES, FlockingVecEnv
 
 MAX_CYCLES = 5
 WALL = Obstacle(np.array([[-10.0, 5.0], [10.0, 5.0], [10.0, 6.0], [-10.0, 6.0]]))
@@ -364,3 +367,122 @@ def test_too_many_worlds_are_refused_before_any_is_built(monkeypatch: pytest.Mon
     FlockingVecEnv(n_worlds=2, n_robots=1000, scenario="open")
     with pytest.raises(ValueError, match=r"n_worlds=1000 worlds of 1000 robots would need about"):
         FlockingVecEnv(n_worlds=1000, n_robots=1000, scenario="open")
+
+
+# ---- scoring at episode ends ----------------------------------------------------------------
+def test_final_metrics_score_the_last_state_and_change_nothing() -> None:
+    """metrics_worlds=1: world 0's metrics at each episode end are those of the PettingZoo
+    env's last state before its reset; everything the VecEnv returns is as with scoring off
+    (asynchronous activation draws from the worlds' generators every step)."""
+    kwargs = {"n_robots": 6, "scenario": "fig7", "max_cycles": 4, "activation": "asynchronous"}
+    seed = 5
+    scored = FlockingVecEnv(n_worlds=2, seed=seed, metrics_worlds=1, **kwargs)
+    plain = FlockingVecEnv(n_worlds=2, seed=seed, **kwargs)
+    env = flocking_v0.parallel_env(**kwargs)  # world 0
+    np.testing.assert_array_equal(scored.reset(), plain.reset())
+    env.reset(seed=seed)
+    rng = np.random.default_rng(0)
+    ends = 0
+    for _ in range(10):  # two episode ends
+        actions = rng.uniform(-1, 1, (scored.num_envs, 2)).astype(np.float32)
+        got, want = scored.step(actions), plain.step(actions)
+        for a, b in zip(got[:3], want[:3], strict=True):
+            np.testing.assert_array_equal(a, b)
+        _, _, _, trunc, _ = env.step(dict(zip(env.agents, actions[:6], strict=True)))
+        infos = got[3]
+        assert "final_metrics" not in want[3][0]
+        if all(trunc.values()):
+            ends += 1
+            assert list(infos[0]["final_metrics"]) == [0]  # world 1 is not scored
+            np.testing.assert_equal(infos[0]["final_metrics"][0], env.unwrapped.metrics())
+            assert scored.final_metrics is infos[0]["final_metrics"]
+            assert infos[0]["final_metrics"][0]["t"] == 4
+            env.reset()
+        else:
+            assert "final_metrics" not in infos[0] and scored.final_metrics == {}
+    assert ends == 2
+
+
+def test_metrics_worlds_is_checked() -> None:
+    venv = FlockingVecEnv(n_worlds=2, n_robots=3, scenario="open")
+    venv.metrics_worlds = 2
+    bads: tuple[Any, ...] = (-1, 3, 1.5, True)
+    for bad in bads:
+        with pytest.raises(ValueError, match="metrics_worlds must be an int >= 0 and <= 2"):
+            venv.metrics_worlds = bad
+        with pytest.raises(ValueError, match="metrics_worlds must be an int"):
+            FlockingVecEnv(n_worlds=2, n_robots=3, scenario="open", metrics_worlds=bad)
+    assert venv.metrics_worlds == 2
+
+
+# ---- torch's threads --------------------------------------------------------------------------
+@pytest.fixture
+def torch_threads() -> Iterator[int]:
+    """torch's thread count before the test, restored after it; yields torch's default count
+    as FlockingVecEnv judges it (the inter-op pool's)."""
+    before = torch.get_num_threads()
+    yield torch.get_num_interop_threads()
+    torch.set_num_threads(before)
+
+
+def make_small(**kwargs: Any) -> FlockingVecEnv:
+    return FlockingVecEnv(n_worlds=1, n_robots=3, scenario="open", **kwargs)
+
+
+def test_threads_at_torch_default_become_one(
+    torch_threads: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    if torch_threads == 1:
+        pytest.skip("torch's default here is already one thread")
+    for name in THREAD_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    torch.set_num_threads(torch_threads)  # as torch starts
+    make_small()
+    assert torch.get_num_threads() == 1
+
+
+def test_threads_the_process_chose_are_left_alone(
+    torch_threads: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    for name in THREAD_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    torch.set_num_threads(torch_threads + 1)  # torch.set_num_threads by the user
+    make_small()
+    assert torch.get_num_threads() == torch_threads + 1
+    torch.set_num_threads(torch_threads)  # the default count, but chosen by the environment
+    for name in THREAD_VARIABLES:
+        with monkeypatch.context() as m:
+            m.setenv(name, str(torch_threads))
+            make_small()
+            assert torch.get_num_threads() == torch_threads
+    make_small(torch_threads=None)  # opted out
+    assert torch.get_num_threads() == torch_threads
+    make_small(torch_threads=3)  # explicit
+    assert torch.get_num_threads() == 3
+
+
+def test_bad_torch_threads_are_refused_and_change_nothing(torch_threads: int) -> None:
+    torch.set_num_threads(torch_threads + 1)
+    bads: tuple[Any, ...] = (0, -1, 1.5, True, "one", "AUTO")
+    for bad in bads:
+        with pytest.raises(ValueError, match=r"torch_threads must be an int >= 1 \(or 'auto'"):
+            make_small(torch_threads=bad)
+    assert torch.get_num_threads() == torch_threads + 1
+
+
+def test_a_fresh_script_gets_one_thread() -> None:
+    """The trap itself: a script that never touches torch's threads, run as a user runs it."""
+    code = (
+        "import torch; before = torch.get_num_threads(); "
+        "from training.vec_env import FlockingVecEnv; "
+        "FlockingVecEnv(n_worlds=1, n_robots=3, scenario='open'); "
+        "print(before, torch.get_num_threads())"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in THREAD_VARIABLES}
+    out = subprocess.run(
+        [sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env
+    )
+    before, after = map(int, out.stdout.split())
+    if before == 1:
+        pytest.skip("torch's default here is already one thread")
+    assert after == 1

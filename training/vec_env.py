@@ -35,6 +35,18 @@ follows SB3's ``VecEnv`` contract as ``DummyVecEnv`` does:
   term's name to a float32 ``(num_envs,)`` array (``infos[0]["contacts"]`` likewise holds
   the bool obstacle contacts). The same dict is ``FlockingVecEnv.reward_terms``.
 
+- Scoring while training: with ``metrics_worlds = k`` (0 by default), the first ``k`` worlds
+  are scored at each episode end, on their last state before the automatic reset, by
+  ``FlockingEnv.metrics()`` (the definitions ``swarm-env evaluate`` uses):
+  ``infos[0]["final_metrics"]`` maps each such world's index to its metrics dict, only at
+  a step where one of them ended (the same dict is ``FlockingVecEnv.final_metrics``).
+  ``training.callbacks.PaperMetricsCallback`` turns it on and logs them. Scoring reads the
+  state only: observations, rewards and generators are the same with it on or off.
+- torch's threads: see ``torch_threads`` in the class docstring. By default the VecEnv sets
+  torch to one thread unless the process chose a count: small MLPs trained by PPO on the
+  CPU run no faster with torch's default of one thread per core, and far slower when the
+  cores are shared.
+
 ``get_attr``/``set_attr``/``env_method`` act on the ``FlockingEnv`` that holds each world
 (its ``world``, ``params``, ``positions``, ``t``, ``metrics()``, ``render()``...). The
 robots of one world share it: ``env_method`` calls a method once per distinct world and
@@ -45,13 +57,15 @@ resetting them through ``env_method`` bypasses this VecEnv's bookkeeping.
 
 from __future__ import annotations
 
+import os
 import secrets
 import warnings
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
+import torch
 from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnv,
     VecEnvIndices,
@@ -67,6 +81,44 @@ from swarm_env.world import FlockingWorld, ResetPlan
 
 # What step() returns: observations, rewards, dones, infos (a narrower VecEnvStepReturn).
 StepBatch = tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]
+TorchThreads = int | Literal["auto"] | None
+# Environment variables through which a process chooses torch's (OpenMP/MKL) thread count.
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def torch_threads_are_default() -> bool:
+    """True if torch's intra-op thread count looks like torch's own start-up default.
+
+    torch starts with one thread per physical core unless ``OMP_NUM_THREADS`` or
+    ``MKL_NUM_THREADS`` is set; its inter-op pool has the same default and is rarely changed,
+    so a count equal to ``torch.get_num_interop_threads()``, with neither variable set, is
+    taken as "nobody chose". (A count set by ``torch.set_num_threads`` to exactly the number
+    of cores cannot be told from the default: pass ``torch_threads=None`` to keep it.)
+    """
+    if any(os.environ.get(name) for name in THREAD_VARIABLES):
+        return False
+    return torch.get_num_threads() == torch.get_num_interop_threads()
+
+
+def check_torch_threads(torch_threads: object) -> TorchThreads:
+    """``torch_threads`` checked: ``"auto"``, ``None`` or an int >= 1, else ``ValueError``."""
+    if torch_threads is None:
+        return None
+    if isinstance(torch_threads, str) and torch_threads == "auto":
+        return "auto"
+    return as_int("torch_threads", torch_threads, ge=1, hint="or 'auto', or None")
+
+
+def apply_torch_threads(torch_threads: object = "auto") -> TorchThreads:
+    """Set torch's thread count as ``FlockingVecEnv(torch_threads=...)`` documents; returns
+    the checked value. A bad value raises ``ValueError`` and changes nothing."""
+    checked = check_torch_threads(torch_threads)
+    if checked == "auto":
+        if torch.get_num_threads() > 1 and torch_threads_are_default():
+            torch.set_num_threads(1)
+    elif checked is not None:
+        torch.set_num_threads(checked)
+    return checked
 
 
 class FlockingVecEnv(VecEnv):
@@ -80,12 +132,42 @@ class FlockingVecEnv(VecEnv):
             ``scenario``, ``max_cycles``, ``reward_weights``, ...), exactly as
             ``flocking_v0.parallel_env`` takes them. A bad value raises ``ValueError``, an
             unknown keyword ``TypeError``.
+        torch_threads: torch's intra-op thread count, which is per process: set once, here.
+
+            - ``"auto"`` (default): set it to 1 if it is still torch's start-up default
+              (one thread per core: ``torch_threads_are_default``) and above 1; a count the
+              process chose (``torch.set_num_threads``, ``OMP_NUM_THREADS`` or
+              ``MKL_NUM_THREADS``) is left as it is.
+            - an int >= 1: ``torch.set_num_threads(torch_threads)``.
+            - ``None``: leave torch alone.
+
+            Why 1 by default: the policies trained on this env are small MLPs on the CPU,
+            whose matrix products are too small to gain from threads, while every parallel
+            operation waits at OpenMP's barrier for all its threads; when another process
+            holds a core (a second run, a test suite), that wait is for a descheduled
+            thread, and a hand-written SB3 script with torch's default ran several times
+            slower than with one thread on a shared 2-core machine (docs/training.md gives
+            the measurement). ``swarm-env train`` sets its own count (``torch_threads`` of
+            the config, 1 by default).
+        metrics_worlds: how many worlds (the first ones) are scored at each episode end (see
+            the module docstring); 0 (default) scores none. Also settable later as the
+            ``metrics_worlds`` attribute, as ``PaperMetricsCallback`` does.
 
     Call ``reset()`` before the first ``step()``; SB3's algorithms do.
     """
 
-    def __init__(self, n_worlds: int = 4, seed: int | None = None, **env_kwargs: Any) -> None:
+    def __init__(
+        self,
+        n_worlds: int = 4,
+        seed: int | None = None,
+        *,
+        torch_threads: TorchThreads = "auto",
+        metrics_worlds: int = 0,
+        **env_kwargs: Any,
+    ) -> None:
         n_worlds = as_int("n_worlds", n_worlds, ge=1)
+        as_int("metrics_worlds", metrics_worlds, ge=0, le=n_worlds)
+        torch_threads = check_torch_threads(torch_threads)
         params = FlockingParams.from_kwargs(**env_kwargs)  # checked before any world is built
         check_memory(
             n_worlds * params.estimated_bytes,
@@ -108,8 +190,21 @@ class FlockingVecEnv(VecEnv):
         self.obs_dim = self.params.obs_dim
         self._actions: np.ndarray | None = None
         self.reward_terms: dict[str, np.ndarray] = {}
+        self.final_metrics: dict[int, dict[str, Any]] = {}
+        self._metrics_worlds = 0
+        self.metrics_worlds = metrics_worlds
         if seed is not None:
             self.seed(seed)
+        apply_torch_threads(torch_threads)
+
+    @property
+    def metrics_worlds(self) -> int:
+        """How many worlds (the first ones) are scored at each episode end; 0: none."""
+        return self._metrics_worlds
+
+    @metrics_worlds.setter
+    def metrics_worlds(self, value: int) -> None:
+        self._metrics_worlds = as_int("metrics_worlds", value, ge=0, le=self.n_worlds)
 
     # ---- seeding and options ----------------------------------------------------------
     def seed(self, seed: int | None = None) -> list[int | None]:
@@ -190,6 +285,7 @@ class FlockingVecEnv(VecEnv):
         self._reset_options()
         self.reset_infos = [{} for _ in range(self.num_envs)]
         self.reward_terms = {}
+        self.final_metrics = {}
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -223,6 +319,7 @@ class FlockingVecEnv(VecEnv):
         contacts = np.empty(self.num_envs, dtype=bool)
         dones = np.zeros(self.num_envs, dtype=bool)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        final: dict[int, dict[str, Any]] = {}
         for w, world in enumerate(self.worlds):
             block = slice(w * n, (w + 1) * n)
             result = world.step(actions[block])
@@ -238,12 +335,17 @@ class FlockingVecEnv(VecEnv):
                     {"TimeLimit.truncated": True, "terminal_observation": row}
                     for row in result.observations
                 ]
+                if w < self._metrics_worlds:  # scored before the reset replaces the state
+                    final[w] = self.envs[w].metrics()
                 obs[block] = world.reset()  # no seed: the world's generator goes on
             else:
                 obs[block] = result.observations
         self.reward_terms = dict(zip(TERMS, terms, strict=True))
         infos[0]["reward_terms"] = self.reward_terms
         infos[0]["contacts"] = contacts
+        self.final_metrics = final
+        if final:
+            infos[0]["final_metrics"] = final
         return obs, rewards, dones, infos
 
     def close(self) -> None:
