@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import KVWriter, Logger
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
@@ -80,7 +81,7 @@ def forward_ppo(venv: Any) -> PPO:
     return model
 
 
-def train_one_rollout(callback: PaperMetricsCallback, n_worlds: int = 2) -> tuple[Any, Capture]:
+def train_one_rollout(callback: BaseCallback, n_worlds: int = 2) -> tuple[Any, Capture]:
     venv = FlockingVecEnv(n_worlds=n_worlds, **KWARGS)
     venv.set_options([{"positions": p} for p in STARTS[:n_worlds]])
     capture = Capture()
@@ -145,7 +146,8 @@ def test_first_log_holds_the_final_state_of_each_world() -> None:
 
 
 def test_n_worlds_scores_only_the_first_worlds_and_is_restored() -> None:
-    venv, capture = train_one_rollout(PaperMetricsCallback(n_worlds=1))
+    # In a CallbackList, as swarm-env train passes its callbacks.
+    venv, capture = train_one_rollout(CallbackList([PaperMetricsCallback(n_worlds=1)]))
     logged = capture.dumps[0][1]
     want = expected_log([0])
     for key in PAPER_KEYS:
