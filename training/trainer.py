@@ -26,6 +26,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 
 from training.callbacks import (
     CheckpointEvery,
+    PaperMetricsCallback,
     ProgressBarCallback,
     RewardTermsCallback,
     StopOnSignal,
@@ -51,7 +52,9 @@ TB_NAME = "PPO"
 
 def make_training_env(cfg: TrainConfig, seed: int) -> VecMonitor:
     """``FlockingVecEnv`` for ``cfg`` (world ``w`` seeded ``seed + w``) in SB3's ``VecMonitor``."""
-    return VecMonitor(FlockingVecEnv(n_worlds=cfg.n_worlds, seed=seed, **cfg.env))
+    return VecMonitor(
+        FlockingVecEnv(n_worlds=cfg.n_worlds, seed=seed, torch_threads=cfg.torch_threads, **cfg.env)
+    )
 
 
 def policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
@@ -104,7 +107,7 @@ def _callbacks(
     cfg: TrainConfig, record: RunRecord, stop: SignalStop
 ) -> tuple[list[BaseCallback], StopOnSignal, ProgressBarCallback | None]:
     stopper = StopOnSignal(stop)
-    callbacks: list[BaseCallback] = [stopper, RewardTermsCallback()]
+    callbacks: list[BaseCallback] = [stopper, RewardTermsCallback(), PaperMetricsCallback()]
     if cfg.pretrain.teacher and cfg.pretrain.critic_timesteps > 0:
         callbacks.append(FreezeActor(cfg.pretrain.critic_timesteps))
     if cfg.checkpoint_every > 0:
