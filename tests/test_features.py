@@ -70,6 +70,7 @@ def test_masked_slots_change_nothing() -> None:
     empty = obs[:, 2 + 2 * K : 2 + 3 * K] < 0.5
     garbage = obs.clone()
     noise = torch.randn(64, K, 2) * 100
+    noise[::3] = float("nan")
     slots = garbage[:, 2 : 2 + 2 * K].reshape(64, K, 2)
     slots[empty] = noise[empty]
     garbage[:, 2 : 2 + 2 * K] = slots.reshape(64, 2 * K)

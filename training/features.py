@@ -111,9 +111,10 @@ class NeighborAttentionExtractor(BaseFeaturesExtractor):
         slots = observations[:, 2 : 2 + 2 * k].reshape(batch, k, 2) / self.scale
         occupied = observations[:, 2 + 2 * k : 2 + 3 * k] > 0.5
         lidar = observations[:, 2 + 3 * k :] / self.scale
-        # Zero the empty slots' content: they are masked out below, and zeros keep whatever
-        # an empty slot holds from reaching the arithmetic at all.
-        slots = slots * occupied.unsqueeze(-1)
+        # Replace the empty slots' content by zeros: they are masked out below, and this keeps
+        # whatever an empty slot holds (even NaN, which a product by 0 would keep) out of the
+        # arithmetic altogether.
+        slots = torch.where(occupied.unsqueeze(-1), slots, torch.zeros_like(slots))
         radius = torch.linalg.vector_norm(slots, dim=-1, keepdim=True)
         tokens = self.slot_encoder(torch.cat([slots, radius], dim=-1))
         tokens = torch.cat([self.null_token.expand(batch, 1, -1), tokens], dim=1)

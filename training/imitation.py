@@ -116,7 +116,9 @@ def dagger(
     pre = cfg.pretrain
     if pre.teacher != "rules":
         raise ValueError(f"pretrain.teacher must be 'rules' to imitate, got {pre.teacher!r}")
-    venv = FlockingVecEnv(n_worlds=cfg.n_worlds, seed=cfg.seed + 1_000_000, **cfg.env)
+    venv = FlockingVecEnv(
+        n_worlds=cfg.n_worlds, seed=cfg.seed + 1_000_000, torch_threads=None, **cfg.env
+    )
     teacher = LeeChongPolicy(params=venv.params)
     rng = np.random.default_rng(cfg.seed)
     policy = model.policy
