@@ -6,7 +6,9 @@ scored on the paper's metrics with a bootstrap confidence interval over seeds. T
 split by what it does:
 
 - ``training.policy_specs``: policy specs (``rules``, ``model:PATH`` ...) -> factories;
-- ``training.harness``: ``evaluate_policies``, the metrics and the bootstrap;
+- ``training.aliases``: ``NAME=SPEC`` names, training seeds of one method, plot labels;
+- ``training.harness``: ``evaluate_policies``, the metrics, the bootstrap over evaluation
+  seeds and the IQM across training seeds;
 - ``training.report``: the tables, CSV/JSON files and plots (``write_outputs``);
 - this module: the command, and the public names of the three above.
 
@@ -53,7 +55,9 @@ from swarm_env.clitools import (
 from swarm_env.episode import Policy, PolicyFactory
 from swarm_env.params import ACTIVATIONS, FRAMES, FlockingParams
 from swarm_env.scenarios import SCENARIOS, scenario_name
+from training.aliases import PolicyArg, PolicyPlan, plan_policies, short_labels, split_alias
 from training.harness import (
+    AGGREGATE_METHOD,
     CI_METHOD,
     DEFAULT_RESAMPLES,
     DEFAULT_SEEDS,
@@ -65,6 +69,9 @@ from training.harness import (
     bootstrap_ci,
     episode_metrics,
     evaluate_policies,
+    iqm,
+    iqm_ci,
+    require_rliable,
 )
 from training.policy_specs import (
     BUILTIN_POLICIES,
@@ -90,12 +97,14 @@ from training.report import (
     plot_learning_curves,
     plot_metrics,
     read_learning_curves,
+    seed_table_rows,
     table_rows,
     write_csv,
     write_outputs,
 )
 
 __all__ = [
+    "AGGREGATE_METHOD",
     "BUILTIN_POLICIES",
     "CI_METHOD",
     "DEFAULT_RESAMPLES",
@@ -110,8 +119,10 @@ __all__ = [
     "MetricSpec",
     "MetricSummary",
     "Policy",
+    "PolicyArg",
     "PolicyError",
     "PolicyFactory",
+    "PolicyPlan",
     "RandomPolicy",
     "SB3Policy",
     "ZeroPolicy",
@@ -123,9 +134,12 @@ __all__ = [
     "evaluate_policies",
     "format_markdown",
     "format_text",
+    "iqm",
+    "iqm_ci",
     "main",
     "model_policy",
     "observation_mismatch",
+    "plan_policies",
     "plot_fig8",
     "plot_learning_curves",
     "plot_metrics",
@@ -133,6 +147,9 @@ __all__ = [
     "read_learning_curves",
     "read_run_config",
     "resolve_model_path",
+    "seed_table_rows",
+    "short_labels",
+    "split_alias",
     "table_rows",
     "write_csv",
     "write_outputs",
@@ -156,19 +173,29 @@ def build_parser() -> argparse.ArgumentParser:
         prog="swarm-env evaluate",
         description=(
             "Score policies on the paper's metrics over several scenarios and seeds: mean and "
-            "95% percentile-bootstrap CI over seeds, as a table, markdown, CSV, JSON and plots."
+            "95% percentile-bootstrap CI over the evaluation seeds, and for a method of several "
+            "training seeds (NAME=model:PATH given more than once) the IQM across them with a "
+            "stratified bootstrap CI (rliable), as a table, markdown, CSV, JSON and plots."
         ),
         epilog=(
             "policies: "
             + "; ".join(f"{k}: {v}" for k, v in BUILTIN_POLICIES.items())
             + f"; {MODEL_PREFIX}PATH or PATH.zip: a saved SB3 model (or a run folder with "
-            "model.zip). Exit status: 0 ok; 1 a policy broke the API during an episode; 2 a "
+            "model.zip); NAME=POLICY: the same, named NAME in tables and plots; one NAME for "
+            "several models: the training seeds of one method. Exit status: 0 ok; 1 a policy "
+            "broke the API during an episode; 2 a "
             "bad input (unknown policy or scenario, missing model file, bad seed or env value, "
             "an --out that cannot be written, a policy that cannot be built for the env), "
             "found before any episode runs."
         ),
     )
-    p.add_argument("--policies", nargs="+", default=["rules", "random", "zero"], metavar="POLICY")
+    p.add_argument(
+        "--policies",
+        nargs="+",
+        default=["rules", "random", "zero"],
+        metavar="POLICY",
+        help="default: rules random zero; e.g. attn=model:runs/a_s0 attn=model:runs/a_s1 rules",
+    )
     p.add_argument(
         "--scenarios",
         nargs="+",
@@ -205,6 +232,8 @@ class Inputs(NamedTuple):
     """The command's inputs, every one checked: what ``main`` runs the evaluation on."""
 
     factories: dict[str, PolicyFactory]
+    methods: dict[str, list[str]]
+    labels: dict[str, str]
     scenarios: list[str]
     seeds: list[int]
     env_kwargs: dict[str, Any]
@@ -238,20 +267,32 @@ def check_inputs(args: argparse.Namespace) -> Inputs:
             FlockingParams.from_kwargs(**env_kwargs, scenario=s)
     except (TypeError, ValueError) as e:
         raise CommandError(str(e)) from None
+    try:
+        plan = plan_policies(args.policies)
+    except (FileNotFoundError, ValueError) as e:
+        raise CommandError(str(e)) from None
+    if plan.methods:
+        try:
+            require_rliable()
+        except ImportError as e:
+            raise CommandError(str(e)) from None
     out = output_dir(args.out or Path("runs/evaluate"), overwrite=args.overwrite)
     curves = ["learning_curves.png"] if args.tb_logdir is not None and not args.no_plots else []
-    check_targets(out, [*output_names(args.scenarios, not args.no_plots), *curves])
+    names = output_names(args.scenarios, not args.no_plots, aggregate=bool(plan.methods))
+    check_targets(out, [*names, *curves])
     try:
-        factories = {spec: policy_from_spec(spec) for spec in args.policies}
+        factories = {p.name: policy_from_spec(p.spec) for p in plan.policies}
         probe = flocking_v0.parallel_env(**env_kwargs, scenario=args.scenarios[0])
         try:
-            for spec, factory in factories.items():
-                checked_factory(spec, factory, seeds[0])(probe)
+            for name, factory in factories.items():
+                checked_factory(name, factory, seeds[0])(probe)
         finally:
             probe.close()
     except (FileNotFoundError, ValueError) as e:  # PolicyError is a ValueError
         raise CommandError(str(e)) from None
-    return Inputs(factories, list(args.scenarios), seeds, env_kwargs, out)
+    return Inputs(
+        factories, plan.methods, plan.labels, list(args.scenarios), seeds, env_kwargs, out
+    )
 
 
 def write_learning_curves(logdir: Path, out: Path) -> list[Path]:
@@ -283,6 +324,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             n_resamples=args.resamples,
             ci_seed=args.ci_seed,
             progress=not args.no_progress,
+            methods=inputs.methods,
+            labels=inputs.labels,
         )
     except PolicyError as e:
         print(f"swarm-env evaluate: {e}", file=sys.stderr)

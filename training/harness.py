@@ -5,10 +5,16 @@ Every policy is run through the PettingZoo API only, ``env.reset(seed=...)`` and
 ``swarm_env.episode.run_episode``; the true state is read only for scoring, through
 ``env.unwrapped.metrics()`` (definitions in ``swarm_env.metrics`` and docs/environment.md).
 
-Each (policy, scenario) is run over the same seeds, so every policy meets the same start
-positions. Each per-episode metric (``METRICS``) is summarised over seeds as a mean with a
-95% percentile-bootstrap confidence interval (``bootstrap_ci``; 10,000 resamples drawn by a
-seeded generator, so the interval is reproducible).
+Each (policy, scenario) is run over the same evaluation seeds, so every policy meets the
+same start positions. Each per-episode metric (``METRICS``) is summarised over the
+evaluation seeds as a mean with a 95% percentile-bootstrap confidence interval
+(``bootstrap_ci``: ``scipy.stats.bootstrap``, 10,000 resamples drawn by a seeded
+generator, so the interval is reproducible).
+
+Several policies can be the training seeds of one method (``methods``): the method is then
+summarised as the interquartile mean (IQM) across its training seeds of each seed's mean,
+with rliable's stratified bootstrap confidence interval (``iqm_ci``), the way of reporting
+of Agarwal et al. (2021), "Deep RL at the edge of the statistical precipice".
 """
 
 from __future__ import annotations
@@ -27,7 +33,11 @@ from swarm_env.params import FlockingParams
 from swarm_env.scenarios import scenario_name
 from training.policy_specs import checked_factory
 
-CI_METHOD = "percentile bootstrap of the mean over seeds"
+CI_METHOD = "percentile bootstrap of the mean over the evaluation seeds (scipy.stats.bootstrap)"
+AGGREGATE_METHOD = (
+    "IQM across training seeds of each seed's mean over the evaluation seeds; "
+    "stratified bootstrap CI (rliable, percentile)"
+)
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)
 DEFAULT_RESAMPLES = 10_000
 
@@ -81,14 +91,14 @@ def bootstrap_ci(
     n_resamples: int = DEFAULT_RESAMPLES,
     seed: int = 0,
 ) -> MetricSummary:
-    """Mean and percentile-bootstrap confidence interval of the mean.
+    """Mean and percentile-bootstrap confidence interval of the mean, over evaluation episodes.
 
-    Definition: drop non-finite values (n left); draw ``n_resamples`` resamples of size n
-    with replacement from them with ``numpy.random.default_rng(seed)``; the interval is the
-    ``(1 − confidence)/2`` and ``(1 + confidence)/2`` quantiles (numpy's default linear
-    interpolation) of the resample means (Efron & Tibshirani 1993, §13.3). The same seed and
-    data give the same interval. Identical values give a zero-width interval; n = 1 gives
-    ``low = high = mean``; n = 0 gives NaN everywhere.
+    Definition: drop non-finite values (n left); ``scipy.stats.bootstrap`` of the mean with
+    ``method="percentile"``, ``n_resamples`` resamples of size n drawn with replacement by
+    ``numpy.random.default_rng(seed)``; the interval is the ``(1 − confidence)/2`` and
+    ``(1 + confidence)/2`` percentiles of the resample means (Efron & Tibshirani 1993,
+    §13.3). The same seed and data give the same interval. Identical values give a
+    zero-width interval; n = 1 gives ``low = high = mean``; n = 0 gives NaN everywhere.
 
     Args:
         values: per-episode values (1-D).
@@ -99,6 +109,8 @@ def bootstrap_ci(
     Returns:
         ``MetricSummary(mean, low, high, n)``.
     """
+    from scipy.stats import bootstrap
+
     confidence = as_float("confidence", confidence, gt=0.0, lt=1.0)
     n_resamples = as_int("n_resamples", n_resamples, ge=1)
     x = np.asarray(values, dtype=np.float64).reshape(-1)
@@ -108,14 +120,125 @@ def bootstrap_ci(
         return MetricSummary(math.nan, math.nan, math.nan, 0)
     mean = float(x.mean())
     if n == 1 or np.all(x == x[0]):
-        # Every resample mean equals the mean; skip the draw (and its rounding).
+        # Every resample mean equals the mean (scipy refuses n = 1 and warns on constant data).
         return MetricSummary(mean, mean, mean, n)
-    rng = np.random.default_rng(seed)
-    # Resample means computed as one (n_resamples, n) gather: no loop over resamples.
-    means = x[rng.integers(0, n, size=(n_resamples, n))].mean(axis=1)
-    alpha = (1.0 - confidence) / 2.0
-    low, high = np.quantile(means, [alpha, 1.0 - alpha])
-    return MetricSummary(mean, float(low), float(high), n)
+    res = bootstrap(
+        (x,),
+        np.mean,
+        n_resamples=n_resamples,
+        confidence_level=confidence,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+    )
+    return MetricSummary(
+        mean, float(res.confidence_interval.low), float(res.confidence_interval.high), n
+    )
+
+
+def iqm(scores: ArrayLike) -> np.ndarray:
+    """The interquartile mean of each column of ``scores`` (runs x tasks): the mean of the
+    runs left after cutting ``floor(n/4)`` from each end of the sorted column (so with fewer
+    than 4 runs it is the mean). This is ``scipy.stats.trim_mean(proportiontocut=0.25)``,
+    so on one column ``rliable.metrics.aggregate_iqm``, written with one sort so that the
+    bootstrap, which calls it once per resample, does not pay scipy's per-call checks."""
+    a = np.sort(np.asarray(scores, dtype=np.float64), axis=0)
+    n = a.shape[0]
+    cut = n // 4
+    return np.atleast_1d(a[cut : n - cut].mean(axis=0))
+
+
+def iqm_ci(
+    scores: ArrayLike,
+    *,
+    confidence: float = 0.95,
+    n_resamples: int = DEFAULT_RESAMPLES,
+    seed: int = 0,
+) -> list[MetricSummary]:
+    """The IQM across runs of each task (column) of ``scores`` (runs x tasks), with rliable's
+    stratified bootstrap confidence interval (Agarwal et al. 2021).
+
+    Here a run is a training seed (its score the mean over evaluation episodes) and a task
+    one (scenario, metric). ``rliable.library.get_interval_estimates`` resamples the runs
+    of each task independently (stratified by task) ``n_resamples`` times and takes the
+    percentile interval of the resampled IQMs. A run without a finite score on a task is left
+    out of that task (``n`` counts the runs used); n = 0 gives NaN, n = 1 or identical scores
+    a zero-width interval.
+
+    rliable draws its resamples from NumPy's global generator whatever ``random_state`` it is
+    given (``StratifiedBootstrap.update_indices`` calls ``np.random.choice``), so the
+    global generator is seeded with ``seed`` for the draw and restored after it: the same
+    scores and seed give the same intervals, and the caller's random stream is left as it
+    was.
+
+    Returns:
+        One ``MetricSummary(iqm, low, high, n)`` per column.
+    """
+    confidence = as_float("confidence", confidence, gt=0.0, lt=1.0)
+    n_resamples = as_int("n_resamples", n_resamples, ge=1)
+    s = np.asarray(scores, dtype=np.float64)
+    if s.ndim != 2:
+        raise ValueError(f"scores must be a (runs, tasks) matrix, got shape {s.shape}")
+    out: list[MetricSummary | None] = [None] * s.shape[1]
+    finite = np.isfinite(s)
+    # Columns are bootstrapped together when they use the same runs (usually all of them):
+    # one resampling loop for many tasks instead of one each.
+    patterns: dict[bytes, list[int]] = {}
+    for j in range(s.shape[1]):
+        patterns.setdefault(finite[:, j].tobytes(), []).append(j)
+    for columns in patterns.values():
+        rows = finite[:, columns[0]]
+        block = s[rows][:, columns]
+        n = block.shape[0]
+        if n == 0:
+            for j in columns:
+                out[j] = MetricSummary(math.nan, math.nan, math.nan, 0)
+            continue
+        point = iqm(block)
+        constant = np.all(block == block[0], axis=0)
+        varying = [k for k in range(len(columns)) if n > 1 and not constant[k]]
+        low, high = point.copy(), point.copy()
+        if varying:
+            lo, hi = _stratified_interval(block[:, varying], confidence, n_resamples, seed)
+            low[varying], high[varying] = lo, hi
+        for k, j in enumerate(columns):
+            out[j] = MetricSummary(float(point[k]), float(low[k]), float(high[k]), n)
+    return [m for m in out if m is not None]
+
+
+def require_rliable() -> Any:
+    """``rliable.library``, or ``ImportError`` with one line saying how to install it (the
+    aggregate over training seeds needs it; an evaluation of single policies does not)."""
+    try:
+        from rliable import library
+    except Exception as e:  # not installed, or a dependency it cannot import
+        raise ImportError(
+            f"the IQM over training seeds needs rliable ({type(e).__name__}: {e}); "
+            "install it with: pip install '.[train]'"
+        ) from e
+    return library
+
+
+def _stratified_interval(
+    block: np.ndarray, confidence: float, n_resamples: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """rliable's percentile stratified-bootstrap interval of the per-column IQM of
+    ``block`` (every entry finite), drawn from the global generator seeded ``seed``."""
+    rly = require_rliable()
+    # The legacy global generator is what rliable draws from; there is no other way in.
+    saved = np.random.get_state()  # noqa: NPY002
+    np.random.seed(seed)  # noqa: NPY002
+    try:
+        _, intervals = rly.get_interval_estimates(
+            {"scores": block},
+            iqm,
+            method="percentile",
+            reps=n_resamples,
+            confidence_interval_size=confidence,
+        )
+    finally:
+        np.random.set_state(saved)  # noqa: NPY002
+    ci = np.asarray(intervals["scores"], dtype=np.float64)
+    return ci[0], ci[1]
 
 
 # ---- per-episode metrics --------------------------------------------------------------------
@@ -162,13 +285,19 @@ class EvaluationResults:
     """What ``evaluate_policies`` measured.
 
     Attributes:
-        policies, scenarios, seeds: what was run, in order.
+        policies, scenarios, seeds: what was run, in order (``seeds`` are the evaluation
+            seeds: every policy ran every one on every scenario).
         env_kwargs: the env keywords shared by every episode (besides ``scenario``).
         records: the per-step ``EpisodeRecord`` of every episode, per (policy, scenario),
             in seed order.
         episodes: one row per episode: ``policy``, ``scenario``, ``seed`` and the metrics.
-        summary: per (policy, scenario, metric) the mean and CI over seeds.
-        ci: how the intervals were computed (method, confidence, resamples, seed).
+        summary: per (policy, scenario, metric) the mean and CI over the evaluation seeds.
+        ci: how those intervals were computed (method, confidence, resamples, seed).
+        methods: method name -> the policies that are its training seeds (two or more).
+        aggregate: per (method, scenario, metric) the IQM across its training seeds of each
+            seed's mean (``summary``), with its stratified bootstrap CI (``iqm_ci``).
+        aggregate_ci: how those intervals were computed.
+        labels: policy or method -> its label in the plots (default: its name).
     """
 
     policies: list[str]
@@ -179,13 +308,38 @@ class EvaluationResults:
     episodes: list[dict[str, Any]] = field(default_factory=list)
     summary: dict[tuple[str, str, str], MetricSummary] = field(default_factory=dict)
     ci: dict[str, Any] = field(default_factory=dict)
+    methods: dict[str, list[str]] = field(default_factory=dict)
+    aggregate: dict[tuple[str, str, str], MetricSummary] = field(default_factory=dict)
+    aggregate_ci: dict[str, Any] = field(default_factory=dict)
+    labels: dict[str, str] = field(default_factory=dict)
 
     def get(self, policy: str, scenario: str, metric: str) -> MetricSummary:
-        """The summary of one metric of one policy on one scenario."""
+        """The summary of one metric on one scenario: of a policy (mean and CI over the
+        evaluation seeds), or of a method (IQM and CI across its training seeds)."""
+        if policy in self.methods:
+            return self.aggregate[(policy, scenario, metric)]
         return self.summary[(policy, scenario, metric)]
 
+    @property
+    def columns(self) -> list[str]:
+        """What the report compares, in the order given: each policy that is no method's
+        training seed, and each method where its first training seed was."""
+        member = {p: m for m, names in self.methods.items() for p in names}
+        out: list[str] = []
+        for p in self.policies:
+            name = member.get(p, p)
+            if name not in out:
+                out.append(name)
+        return out
+
+    def label(self, name: str) -> str:
+        """The plot label of a policy or method."""
+        return self.labels.get(name, name)
+
     def summary_rows(self) -> list[dict[str, Any]]:
-        """The summary as flat rows (CSV/JSON): policy, scenario, metric, mean, CI, n."""
+        """The summary as flat rows (CSV/JSON): policy, scenario, metric, mean, CI, n, and
+        the method a policy is a training seed of ("" if none)."""
+        member = {p: m for m, names in self.methods.items() for p in names}
         return [
             {
                 "policy": p,
@@ -196,24 +350,49 @@ class EvaluationResults:
                 "ci_high": v.high,
                 "n": v.n,
                 "n_episodes": len(self.seeds),
+                "method": member.get(p, ""),
             }
             for (p, s, m), v in self.summary.items()
         ]
 
+    def aggregate_rows(self) -> list[dict[str, Any]]:
+        """The aggregate over training seeds as flat rows: method, scenario, metric, IQM, CI,
+        n (training seeds with a value), and the training seeds' names."""
+        return [
+            {
+                "method": meth,
+                "scenario": s,
+                "metric": m,
+                "iqm": v.mean,
+                "ci_low": v.low,
+                "ci_high": v.high,
+                "n": v.n,
+                "n_training_seeds": len(self.methods[meth]),
+                "n_episodes_per_seed": len(self.seeds),
+                "training_seeds": " ".join(self.methods[meth]),
+            }
+            for (meth, s, m), v in self.aggregate.items()
+        ]
+
     def to_json(self) -> dict[str, Any]:
         """Everything but the per-step records, JSON-ready (NaN and inf become null)."""
-        return to_jsonable(
-            {
-                "policies": self.policies,
-                "scenarios": self.scenarios,
-                "seeds": self.seeds,
-                "env_kwargs": {k: v for k, v in self.env_kwargs.items() if _jsonable(v)},
-                "ci": self.ci,
-                "metrics": {m.key: {"label": m.label, "better": m.better} for m in METRICS},
-                "summary": self.summary_rows(),
-                "episodes": self.episodes,
-            }
-        )
+        data: dict[str, Any] = {
+            "policies": self.policies,
+            "scenarios": self.scenarios,
+            "seeds": self.seeds,
+            "env_kwargs": {k: v for k, v in self.env_kwargs.items() if _jsonable(v)},
+            "ci": self.ci,
+            "metrics": {m.key: {"label": m.label, "better": m.better} for m in METRICS},
+            "summary": self.summary_rows(),
+            "episodes": self.episodes,
+        }
+        if self.methods:
+            data["methods"] = self.methods
+            data["aggregate_ci"] = self.aggregate_ci
+            data["aggregate"] = self.aggregate_rows()
+        if self.labels:
+            data["labels"] = self.labels
+        return to_jsonable(data)
 
 
 def _jsonable(value: Any) -> bool:
@@ -229,6 +408,34 @@ class EvaluationPlan(NamedTuple):
     scenarios: list[str]
     seeds: list[int]
     env_kwargs: dict[str, Any]
+    methods: dict[str, list[str]]
+    labels: dict[str, str]
+
+
+def check_methods(
+    methods: Mapping[str, Sequence[str]] | None, names: Sequence[str]
+) -> dict[str, list[str]]:
+    """``methods`` (method name -> its training seeds, policy names) as plain lists, or
+    ``ValueError``: a method of fewer than two policies, an unknown policy, a policy in two
+    methods (or twice in one), a method named like a policy."""
+    out: dict[str, list[str]] = {}
+    seen: dict[str, str] = {}
+    for method, members in (methods or {}).items():
+        members = list(members)
+        if method in names:
+            raise ValueError(f"method {method!r} has the name of a policy")
+        if len(members) < 2:
+            raise ValueError(
+                f"method {method!r} needs two or more training seeds (policies), got {members}"
+            )
+        for p in members:
+            if p not in names:
+                raise ValueError(f"method {method!r}: {p!r} is not one of the policies")
+            if p in seen:
+                raise ValueError(f"policy {p!r} is a training seed of {seen[p]!r} already")
+            seen[p] = method
+        out[str(method)] = members
+    return out
 
 
 def check_seeds(seeds: Iterable[object]) -> list[int]:
@@ -249,6 +456,8 @@ def plan_evaluation(
     record_every: int,
     confidence: float,
     n_resamples: int,
+    methods: Mapping[str, Sequence[str]] | None = None,
+    labels: Mapping[str, str] | None = None,
 ) -> EvaluationPlan:
     """Check every argument of ``evaluate_policies`` before any episode runs.
 
@@ -272,7 +481,14 @@ def plan_evaluation(
     for scenario in scenario_list:  # bad env keywords fail here, before any episode runs
         FlockingParams.from_kwargs(**kwargs, scenario=scenario)
     bootstrap_ci([0.0, 1.0], confidence=confidence, n_resamples=n_resamples)  # validates
-    return EvaluationPlan(names, scenario_list, seed_list, kwargs)
+    method_map = check_methods(methods, names)
+    if method_map:
+        require_rliable()  # before the episodes, not after them
+    label_map = {str(k): str(v) for k, v in (labels or {}).items()}
+    unknown = [k for k in label_map if k not in names and k not in method_map]
+    if unknown:
+        raise ValueError(f"labels of unknown policies or methods: {unknown}")
+    return EvaluationPlan(names, scenario_list, seed_list, kwargs, method_map, label_map)
 
 
 def run_episodes(
@@ -330,6 +546,20 @@ def summarise(
                 )
 
 
+def summarise_methods(
+    results: EvaluationResults, *, confidence: float, n_resamples: int, ci_seed: int
+) -> None:
+    """Fill ``results.aggregate``: per (method, scenario, metric) the IQM across the
+    method's training seeds of each seed's mean over the evaluation seeds, with the
+    stratified bootstrap CI (``iqm_ci``; scenarios x metrics are its tasks)."""
+    tasks = [(s, m) for s in results.scenarios for m in METRIC_KEYS]
+    for method, members in results.methods.items():
+        scores = [[results.summary[(p, s, m)].mean for s, m in tasks] for p in members]
+        summaries = iqm_ci(scores, confidence=confidence, n_resamples=n_resamples, seed=ci_seed)
+        for (s, m), v in zip(tasks, summaries):
+            results.aggregate[(method, s, m)] = v
+
+
 def evaluate_policies(
     policies: Mapping[str, PolicyFactory],
     scenarios: Iterable[str],
@@ -341,6 +571,8 @@ def evaluate_policies(
     n_resamples: int = DEFAULT_RESAMPLES,
     ci_seed: int = 0,
     progress: bool = True,
+    methods: Mapping[str, Sequence[str]] | None = None,
+    labels: Mapping[str, str] | None = None,
 ) -> EvaluationResults:
     """Run every policy on every scenario and seed and summarise the metrics over seeds.
 
@@ -359,6 +591,10 @@ def evaluate_policies(
         record_every: record the metrics every k steps (1: every step).
         confidence: CI coverage. n_resamples, ci_seed: the bootstrap's (``bootstrap_ci``).
         progress: show a tqdm bar over episodes (on stderr).
+        methods: method name -> the names of two or more ``policies`` that are its
+            training seeds; each method is also summarised as the IQM across them
+            (``EvaluationResults.aggregate``; needs ``rliable``).
+        labels: policy or method -> its plot label (default: the name).
 
     Returns:
         ``EvaluationResults``.
@@ -377,15 +613,33 @@ def evaluate_policies(
         record_every=record_every,
         confidence=confidence,
         n_resamples=n_resamples,
+        methods=methods,
+        labels=labels,
     )
-    results = EvaluationResults(plan.names, plan.scenarios, plan.seeds, plan.env_kwargs)
+    results = EvaluationResults(
+        plan.names,
+        plan.scenarios,
+        plan.seeds,
+        plan.env_kwargs,
+        methods=plan.methods,
+        labels=plan.labels,
+    )
     results.ci = {
         "method": CI_METHOD,
         "confidence": confidence,
         "n_resamples": n_resamples,
         "seed": ci_seed,
-        "quantiles": "numpy.quantile, linear interpolation",
+        "quantiles": "scipy.stats.bootstrap(method='percentile')",
     }
+    if plan.methods:
+        results.aggregate_ci = {
+            "method": AGGREGATE_METHOD,
+            "confidence": confidence,
+            "n_resamples": n_resamples,
+            "seed": ci_seed,
+            "quantiles": "rliable.library.get_interval_estimates(method='percentile')",
+        }
     run_episodes(plan, policies, results, record_every=record_every, progress=progress)
     summarise(results, confidence=confidence, n_resamples=n_resamples, ci_seed=ci_seed)
+    summarise_methods(results, confidence=confidence, n_resamples=n_resamples, ci_seed=ci_seed)
     return results
