@@ -16,6 +16,7 @@ import sys
 import time
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import pytest
 from stable_baselines3 import PPO
@@ -423,3 +424,200 @@ def test_a_signal_saves_a_checkpoint_marks_the_run_and_resumes(
     assert [s["outcome"] for s in done["sessions"]] == ["interrupted", "finished"]
     assert sorted(p.name for p in out.iterdir()) == ["r"]  # no branch folder
     assert [p.name for p in (run / "tb").iterdir()] == ["PPO_1"]  # one curve goes on
+
+
+# ---- several seeds: --seeds, --jobs ---------------------------------------------------------
+SHORT = [*TINY, "--total-timesteps=256", "--checkpoint-every=0"]
+
+
+def _config_without_output_dir(run: Path) -> str:
+    return "\n".join(
+        line
+        for line in (run / "config.toml").read_text().splitlines()
+        if not line.startswith("output_dir")
+    )
+
+
+def _policy_weights(run: Path) -> dict[str, Any]:
+    return PPO.load(run / "model.zip", device="cpu").policy.state_dict()
+
+
+def test_seeds_train_each_seed_as_its_single_seed_run_would(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    multi, single = tmp_path / "multi", tmp_path / "single"
+    assert train(*SHORT, f"--output-dir={multi}", "--seeds", "0", "1") == 0
+    assert train(*SHORT, f"--output-dir={single}", "--seed=1") == 0
+    assert sorted(p.name for p in multi.iterdir()) == ["fig7_n4_s0", "fig7_n4_s1"]
+    for seed in (0, 1):
+        st = status(multi / f"fig7_n4_s{seed}")
+        assert st["state"] == "finished" and st["timesteps"] == 256
+    # The same config (run_name stays automatic) and the same training as `--seed 1`.
+    assert _config_without_output_dir(multi / "fig7_n4_s1") == _config_without_output_dir(
+        single / "fig7_n4_s1"
+    )
+    a, b = _policy_weights(multi / "fig7_n4_s1"), _policy_weights(single / "fig7_n4_s1")
+    assert all(a[k].equal(b[k]) for k in a)
+    assert not all(a[k].equal(v) for k, v in _policy_weights(multi / "fig7_n4_s0").items())
+    out = capsys.readouterr().out
+    assert "seeds 0 1: 2 finished" in out
+    assert f"  seed 1: finished     {multi / 'fig7_n4_s1'}" in out
+
+    # A run name gets the seed as a suffix; an existing folder the next free name, as always.
+    assert train(*SHORT, f"--output-dir={multi}", "--run-name=exp", "--seeds", "3", "4") == 0
+    assert 'run_name = "exp_s3"' in (multi / "exp_s3" / "config.toml").read_text()
+    assert train(*SHORT, f"--output-dir={multi}", "--seeds", "0", "1") == 0
+    assert status(multi / "fig7_n4_s1_2")["state"] == "finished"
+    assert sorted(p.name for p in multi.iterdir()) == [
+        "exp_s3",
+        "exp_s4",
+        "fig7_n4_s0",
+        "fig7_n4_s0_2",
+        "fig7_n4_s1",
+        "fig7_n4_s1_2",
+    ]
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--seeds", "0", "1", "--seed=2"], "--seeds and --seed: give one of them"),
+        (["--seeds", "0", "--resume=x.zip"], "--seeds starts new runs; --resume continues one"),
+        (["--seeds", "0", "0"], "--seeds: 0 given twice"),
+        (["--jobs=2"], "--jobs runs several --seeds at once: give --seeds"),
+        (["--seeds", "0", "--print-config"], "--print-config prints one run's config"),
+        (["--seeds", "0", "1", "--set=ppo.n_epochs=0"], "ppo.n_epochs"),
+        (["--seeds", "0", "--jobs=0"], "--jobs: '0' is not an int >= 1"),
+    ],
+)
+def test_seeds_refusals_are_one_line_and_write_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], message: str
+) -> None:
+    out = tmp_path / "runs"
+    try:
+        code = train(*SHORT, f"--output-dir={out}", *extra)
+    except SystemExit as e:  # argparse's own errors
+        code = int(e.code or 0)
+    assert code == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+
+
+def test_a_seed_whose_folder_cannot_be_written_stops_all_before_any_starts(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "runs"
+    out.mkdir()
+    (out / "fig7_n4_s1").write_text("a file where seed 1's folder goes")
+    assert train(*SHORT, f"--output-dir={out}", "--seeds", "0", "1") == 2
+    assert "fig7_n4_s1: exists and is not a folder" in one_error_line(capsys)
+    assert sorted(p.name for p in out.iterdir()) == ["fig7_n4_s1"]
+
+
+def test_a_failing_seed_does_not_hide_the_others(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import training.train as train_module
+
+    real = train_module.train
+
+    def fail_seed_1(cfg: Any, *args: Any, **kwargs: Any) -> Any:
+        if cfg.seed == 1:
+            raise RuntimeError("boom")
+        return real(cfg, *args, **kwargs)
+
+    monkeypatch.setattr(train_module, "train", fail_seed_1)
+    out = tmp_path / "runs"
+    assert train(*SHORT, f"--output-dir={out}", "--seeds", "0", "1", "2") == 1
+    assert status(out / "fig7_n4_s0")["state"] == "finished"
+    assert status(out / "fig7_n4_s2")["state"] == "finished"  # trained after the failure
+    captured = capsys.readouterr()
+    assert "swarm-env train: seed 1 failed: RuntimeError: boom" in captured.err
+    assert "seeds 0 1 2: 2 finished, 1 failed" in captured.out
+    assert f"  seed 1: failed       {out / 'fig7_n4_s1'}  (RuntimeError: boom)" in captured.out
+
+
+def test_an_interrupt_stops_this_seed_with_a_checkpoint_and_starts_no_other(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    original = RewardTermsCallback._on_step
+
+    def step_then_signal(self: RewardTermsCallback) -> bool:
+        if self.model.num_timesteps == 520:
+            os.kill(os.getpid(), signal.SIGINT)
+        return original(self)
+
+    monkeypatch.setattr(RewardTermsCallback, "_on_step", step_then_signal)
+    out = tmp_path / "runs"
+    argv = [*TINY, "--total-timesteps=4096", "--checkpoint-every=512", f"--output-dir={out}"]
+    assert train(*argv, "--seeds", "5", "6") == 130
+    assert sorted(p.name for p in out.iterdir()) == ["fig7_n4_s5"]  # seed 6 never started
+    st = status(out / "fig7_n4_s5")
+    assert st["state"] == "interrupted" and st["timesteps"] == 528
+    printed = capsys.readouterr().out
+    assert "seeds 5 6: 1 interrupted, 1 not started" in printed
+    assert f"resume with: {st['resume_command']}" in printed
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
+def test_jobs_train_seeds_in_child_processes_and_report_a_failed_one(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import training.train as train_module
+
+    real = train_module.child_command
+
+    def fail_seed_1(run: Any) -> list[str]:
+        if run.seed == 1:
+            return [sys.executable, "-c", "print('seed 1 broke'); raise SystemExit(1)"]
+        return real(run)
+
+    monkeypatch.setattr(train_module, "child_command", fail_seed_1)
+    monkeypatch.setenv("PYTHONPATH", str(ROOT))
+    out = tmp_path / "runs"
+    assert train(*SHORT, f"--output-dir={out}", "--seeds", "0", "1", "--jobs=2") == 1
+    assert status(out / "fig7_n4_s0")["state"] == "finished"
+    assert not (out / "fig7_n4_s1").exists()
+    printed = capsys.readouterr().out
+    assert f"[seed 0] run directory: {out / 'fig7_n4_s0'}" in printed
+    assert "[seed 1] seed 1 broke" in printed
+    assert "seeds 0 1: 1 finished, 1 failed" in printed
+    assert f"  seed 1: failed       {out / 'fig7_n4_s1'}  (exit status 1: seed 1 broke)" in printed
+    # The child is the single-seed command: its folder and config are the ones `--seed 0` makes.
+    assert train(*SHORT, f"--output-dir={tmp_path / 'single'}", "--seed=0") == 0
+    assert _config_without_output_dir(out / "fig7_n4_s0") == _config_without_output_dir(
+        tmp_path / "single" / "fig7_n4_s0"
+    )
+
+
+@pytest.mark.slow
+def test_ctrl_c_with_jobs_checkpoints_every_running_seed_and_starts_no_other(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "runs"
+    argv = [*TINY, "--total-timesteps=1000000", "--checkpoint-every=256", f"--output-dir={out}"]
+    argv += ["--seeds", "0", "1", "2", "--jobs=2"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "swarm_env.cli", "train", *argv],
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        # A test run as a background job inherits SIGINT ignored; the user's shell would not.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    for seed in (0, 1):
+        _wait_until_stepping(proc, out / f"fig7_n4_s{seed}")
+    proc.send_signal(signal.SIGINT)  # what Ctrl-C sends to the command's process
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 130, stdout + stderr
+    assert "Traceback" not in stdout + stderr
+    assert sorted(p.name for p in out.iterdir()) == ["fig7_n4_s0", "fig7_n4_s1"]
+    for seed in (0, 1):
+        st = status(out / f"fig7_n4_s{seed}")
+        assert st["state"] == "interrupted" and st["signal"] == "SIGINT"
+        assert (out / f"fig7_n4_s{seed}" / st["checkpoint"]).is_file()
+        assert f"[seed {seed}] swarm-env train: interrupted by SIGINT at " in stdout
+        assert f"resume with: {st['resume_command']}" in stdout
+    assert "seeds 0 1 2: 2 interrupted, 1 not started" in stdout

@@ -6,6 +6,7 @@ Examples::
     swarm-env train --scenario corridor --n-robots 10 --total-timesteps 200000 --seed 1
     swarm-env train --config configs/fig7_short.toml --set ppo.learning_rate=1e-4
     swarm-env train --resume runs/fig7_n20_s0/checkpoints/model_200000_steps.zip
+    swarm-env train --config configs/fig7_short.toml --seeds 0 1 2 --jobs 2
 
 The rules (docs/training.md has them in full; ``training.run_folder`` the folder's files):
 
@@ -22,21 +23,39 @@ The rules (docs/training.md has them in full; ``training.run_folder`` the folder
   resume never replaces a newer result.
 - **Bad input** (config, folders, checkpoint) is one line and exit status 2, found before
   any folder is made.
+- **Several seeds.** ``--seeds 0 1 2`` trains each seed in the folder its single-seed run
+  would have: the automatic name (it holds the seed) or ``run_name`` + ``_s{seed}``, by the
+  output-folder rule. One after another in this process, or with ``--jobs J`` up to J at
+  once, each a child ``python -m training.train ... --seed S`` (its output prefixed
+  ``[seed S]``, no progress bar). Every seed's folder is checked before the first starts; a
+  failing seed does not stop the others; a summary names each seed's outcome and folder.
+  Exit status: 0 if every seed finished, 1 if one failed, 130 / 143 if stopped by a signal.
+  Ctrl-C (or SIGTERM) stops the children as it stops one run: each saves a checkpoint, and
+  no further seed starts; a second signal stops them at once.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
+import shlex
+import signal
+import subprocess
 import sys
+import threading
+import time
+import traceback
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from types import FrameType
+from typing import IO, Any
 
 from swarm_env.clitools import (
     CommandError,
     Parser,
     check_writable,
+    distinct,
     nonnegative_int,
     positive_int,
 )
@@ -46,9 +65,10 @@ from training.run_folder import (
     CONFIG_FILE,
     can_continue_in_place,
     choose_run_dir,
+    read_status,
     run_dir_of,
 )
-from training.signals import SignalStop, TrainingInterrupted
+from training.signals import STOP_SIGNALS, SignalStop, TrainingInterrupted
 from training.trainer import train
 
 # Keys a resumed run may change; any other change would make it a different experiment.
@@ -72,8 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train a shared PPO policy for every robot (SB3, CPU) on FlockingVecEnv.",
         epilog=(
             "Precedence: defaults < --config file < --set and the named flags. Exit status: "
-            "0 finished; 2 bad input (nothing written); 130 / 143 stopped by SIGINT / SIGTERM "
-            "(a checkpoint saved, the run marked interrupted in status.json)."
+            "0 finished; 1 a seed of --seeds failed; 2 bad input (nothing written); 130 / 143 "
+            "stopped by SIGINT / SIGTERM (a checkpoint saved, the run marked interrupted in "
+            "status.json)."
         ),
     )
     p.add_argument("--config", type=Path, help="a TOML config (see configs/*.toml)")
@@ -93,6 +114,19 @@ def build_parser() -> argparse.ArgumentParser:
         "a new run <run>_from<T> beside it",
     )
     p.add_argument("--seed", type=nonnegative_int)
+    p.add_argument(
+        "--seeds",
+        nargs="+",
+        type=nonnegative_int,
+        metavar="SEED",
+        help="train each seed in its own run folder (NAME_s{seed}, or the automatic name)",
+    )
+    p.add_argument(
+        "--jobs",
+        type=positive_int,
+        metavar="J",
+        help="with --seeds: run up to J seeds at once, each in its own process (default 1)",
+    )
     p.add_argument("--total-timesteps", type=positive_int)
     p.add_argument("--n-worlds", type=positive_int)
     p.add_argument("--scenario", help="open, fig7, fig9 or corridor")
@@ -242,12 +276,227 @@ def plan_resume(args: argparse.Namespace) -> Plan:
     return Plan(cfg, run_dir, resume=checkpoint, replace=replace)
 
 
+# ---- several seeds ---------------------------------------------------------------------------
+@dataclasses.dataclass
+class SeedRun:
+    """One seed of ``--seeds``: its plan, and how it ended.
+
+    ``outcome`` is "not started", "finished", "failed" or "interrupted"; ``detail`` the
+    error or stop message, if any; ``signum`` the signal that stopped it.
+    """
+
+    seed: int
+    plan: Plan
+    args: argparse.Namespace
+    outcome: str = "not started"
+    detail: str = ""
+    signum: int | None = None
+
+
+def seed_args(args: argparse.Namespace, seed: int) -> argparse.Namespace:
+    """The arguments of ``--seeds``' run of ``seed`` as a single-seed run: ``--seed S``, and
+    a ``run_name`` (from the config, ``--set`` or ``--run-name``) suffixed ``_s{S}``; the
+    automatic name already holds the seed."""
+    one = argparse.Namespace(**{**vars(args), "seed": seed, "seeds": None, "jobs": None})
+    cfg = _load(args.config, one)
+    if cfg.run_name:
+        one.run_name = f"{cfg.run_name}_s{seed}"
+    return one
+
+
+def plan_seeds(args: argparse.Namespace) -> list[SeedRun]:
+    """Every seed's plan, each checked (config, folder) before any seed starts."""
+    if args.seed is not None:
+        raise CommandError("--seeds and --seed: give one of them")
+    if args.resume is not None:
+        raise CommandError("--seeds starts new runs; --resume continues one: give one of them")
+    if args.print_config:
+        raise CommandError("--print-config prints one run's config: use --seed, not --seeds")
+    seeds = distinct(args.seeds, "--seeds")
+    runs = []
+    for seed in seeds:
+        one = seed_args(args, seed)
+        runs.append(SeedRun(seed, plan_new_run(one), one))
+    folders = [r.plan.run_dir.resolve() for r in runs]
+    for i, folder in enumerate(folders):
+        if folder in folders[:i]:
+            raise CommandError(
+                f"--seeds: seeds {runs[folders.index(folder)].seed} and "
+                f"{runs[i].seed} would both train in {runs[i].plan.run_dir}"
+            )
+    return runs
+
+
+def train_one_after_another(runs: Sequence[SeedRun]) -> int | None:
+    """Train each seed in this process in turn; a failure is reported and the next seed
+    starts; a signal stops this seed (checkpointed) and starts no further one. Returns the
+    signal that stopped them, or None."""
+    with SignalStop(armed=False):  # between two seeds too: a signal starts no further one
+        for r in runs:
+            try:
+                print(f"seed {r.seed}: run directory: {r.plan.run_dir}", flush=True)
+                p = r.plan
+                train(p.cfg, p.run_dir, p.resume, in_place=p.in_place, replace=p.replace)
+            except TrainingInterrupted as e:
+                r.outcome, r.detail, r.signum = "interrupted", str(e), e.signum
+                print(f"swarm-env train: seed {r.seed}: {e}", file=sys.stderr)
+                return e.signum
+            except Exception as e:
+                traceback.print_exc()
+                r.outcome, r.detail = "failed", f"{type(e).__name__}: {e}"
+                print(f"swarm-env train: seed {r.seed} failed: {r.detail}", file=sys.stderr)
+                continue
+            r.outcome = "finished"
+    return None
+
+
+def child_command(run: SeedRun) -> list[str]:
+    """The command that trains ``run`` as a single-seed run (``python -m training.train``),
+    with every flag of the parent's command line and no progress bar."""
+    a = run.args
+    argv = [sys.executable, "-m", "training.train"]
+    if a.config is not None:
+        argv.append(f"--config={a.config}")
+    argv += [f"--set={item}" for item in a.overrides]
+    for attr in FLAG_KEYS:
+        value = getattr(a, attr)
+        if value is not None:
+            argv.append(f"--{attr.replace('_', '-')}={value}")
+    if a.overwrite:
+        argv.append("--overwrite")
+    argv.append("--no-progress-bar")  # several bars at once would garble each other
+    return argv
+
+
+def _pump(stream: IO[str], prefix: str, run: SeedRun) -> None:
+    """Copy a child's output to ours line by line, prefixed; keep its last line."""
+    for line in stream:
+        text = line.rstrip("\n")
+        if text:
+            run.detail = text
+        print(f"{prefix}{text}", flush=True)
+
+
+def train_in_parallel(runs: Sequence[SeedRun], jobs: int) -> int | None:
+    """Train the seeds as child processes, up to ``jobs`` at once.
+
+    The children run in their own sessions, so a Ctrl-C at the terminal reaches this process
+    only; it passes each signal on to every running child once (the first makes each save a
+    checkpoint and stop, a second stops them at once: ``training.signals``) and starts no
+    further seed. Returns the first signal received, or None.
+    """
+    pending = list(runs)
+    running: dict[subprocess.Popen[str], tuple[SeedRun, threading.Thread]] = {}
+    stop: list[int] = []
+
+    def forward(signum: int, frame: FrameType | None) -> None:
+        stop.append(signum)
+        for proc in running:
+            if proc.poll() is None:
+                proc.send_signal(signum)
+
+    previous = {}
+    for sig in STOP_SIGNALS:
+        # An ignored signal stays ignored, here and (inherited) in the children.
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            previous[sig] = signal.signal(sig, forward)
+    try:
+        while running or (pending and not stop):
+            while pending and len(running) < jobs and not stop:
+                r = pending.pop(0)
+                env = dict(os.environ)
+                # One thread per child for BLAS too, as torch_threads does for torch.
+                env.setdefault("OMP_NUM_THREADS", str(r.plan.cfg.torch_threads))
+                cmd = child_command(r)
+                shown = shlex.join(["python", *cmd[1:]])
+                print(f"seed {r.seed}: run directory: {r.plan.run_dir}; command: {shown}")
+                proc = subprocess.Popen(
+                    cmd,
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.STDOUT,
+                    text=True,
+                    env=env,
+                    start_new_session=True,
+                )
+                assert proc.stdout is not None
+                pump = threading.Thread(
+                    target=_pump, args=(proc.stdout, f"[seed {r.seed}] ", r), daemon=True
+                )
+                pump.start()
+                running[proc] = (r, pump)
+            for proc in [q for q in running if q.poll() is not None]:
+                r, pump = running.pop(proc)
+                pump.join()
+                _record_exit(r, proc.returncode)
+            time.sleep(0.05)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+    return stop[0] if stop else None
+
+
+def _record_exit(run: SeedRun, code: int) -> None:
+    """A child's outcome from its exit status (``main``'s: 0, 1, 2, 128 + signal)."""
+    if code == 0:
+        run.outcome, run.detail = "finished", ""
+    elif code < 0 or code - 128 in STOP_SIGNALS:
+        run.outcome, run.signum = "interrupted", -code if code < 0 else code - 128
+    else:
+        run.outcome = "failed"
+        run.detail = f"exit status {code}: {run.detail}"
+
+
+def summary(runs: Sequence[SeedRun]) -> str:
+    """One line per seed: its outcome and folder (and what to do with an unfinished one)."""
+    counts = {o: sum(r.outcome == o for r in runs) for o in dict.fromkeys(r.outcome for r in runs)}
+    head = ", ".join(f"{n} {o}" for o, n in counts.items())
+    lines = [f"seeds {' '.join(str(r.seed) for r in runs)}: {head}"]
+    for r in runs:
+        line = f"  seed {r.seed}: {r.outcome:<11}  {r.plan.run_dir}"
+        status = read_status(r.plan.run_dir) if r.outcome != "not started" else None
+        if r.outcome == "interrupted" and status and status.get("resume_command"):
+            line += f"  resume with: {status['resume_command']}"
+        elif r.outcome == "interrupted" and not status:
+            line += "  (stopped before training started; nothing written)"
+        elif r.outcome == "failed":
+            line += f"  ({r.detail})"
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def exit_status(runs: Sequence[SeedRun], stopped_by: int | None) -> int:
+    """128 + the signal if one stopped the seeds, else 1 if a seed failed, else 0."""
+    if stopped_by is not None:
+        return 128 + stopped_by
+    return 1 if any(r.outcome == "failed" for r in runs) else 0
+
+
+def main_seeds(args: argparse.Namespace) -> int:
+    """``--seeds``: plan every seed, train them, print the summary; the exit status."""
+    try:
+        with SignalStop(armed=False):
+            runs = plan_seeds(args)
+    except TrainingInterrupted as e:
+        print(f"swarm-env train: {e}", file=sys.stderr)
+        return e.exit_code
+    jobs = args.jobs or 1
+    try:
+        stopped_by = train_one_after_another(runs) if jobs == 1 else train_in_parallel(runs, jobs)
+    finally:  # the summary, even if this process itself fails
+        print(summary(runs), flush=True)
+    return exit_status(runs, stopped_by)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse ``argv`` (default: ``sys.argv[1:]``), train; the exit status (see --help).
 
     Bad input raises ``CommandError`` (``swarm_env.cli.main`` prints it, exit 2).
     """
     args = build_parser().parse_args(argv)
+    if args.seeds is not None:
+        return main_seeds(args)
+    if args.jobs is not None:
+        raise CommandError("--jobs runs several --seeds at once: give --seeds")
     try:
         with SignalStop(armed=False):
             if args.print_config:
