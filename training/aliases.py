@@ -26,7 +26,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from swarm_env.clitools import CommandError
-from training.policy_specs import BUILTIN_POLICIES, resolve_model_path
+from training.policy_specs import (
+    BUILTIN_POLICIES,
+    MODEL_PREFIX,
+    policy_from_spec,
+    resolve_model_path,
+)
 from training.run_folder import MODEL_FILE
 
 NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+-]*")
@@ -77,7 +82,8 @@ def split_alias(text: str) -> tuple[str | None, str]:
 
 
 def _is_model(spec: str) -> bool:
-    return spec not in BUILTIN_POLICIES
+    """A model spec (``model:PATH`` or ``PATH.zip``), the other kind than a built-in name."""
+    return spec.startswith(MODEL_PREFIX) or spec.endswith(".zip")
 
 
 def _label_path(spec: str) -> Path:
@@ -126,6 +132,9 @@ def plan_policies(args: Sequence[str]) -> PolicyPlan:
     things, a name shared by a built-in policy, or a model given twice to one method.
     Model specs are resolved here, so a missing file is ``FileNotFoundError``."""
     split = [split_alias(a) for a in args]
+    for _, spec in split:
+        if spec not in BUILTIN_POLICIES and not _is_model(spec):
+            policy_from_spec(spec)  # raises its error: an unknown policy
     groups: dict[str, list[str]] = {}
     for alias, spec in split:
         if alias is not None:
