@@ -143,7 +143,11 @@ def format_text(results: EvaluationResults) -> str:
         out.write(f"\n== {scenario} ({_env_note(results)})\n")
         out.write(_text_table(*table_rows(results, scenario)))
         for method in results.methods:
-            out.write(f"\n-- {scenario}, {method} per training seed (mean [CI] over seeds)\n")
+            n = len(results.seeds)
+            out.write(
+                f"\n-- {scenario}, {method} per training seed "
+                f"(mean [CI] over the {n} evaluation seeds)\n"
+            )
             out.write(_text_table(*seed_table_rows(results, scenario, method)))
     out.write(f"\n{_ci_note(results)}\n")
     return out.getvalue()
