@@ -368,13 +368,18 @@ def child_command(run: SeedRun) -> list[str]:
     return argv
 
 
+_OUTPUT = threading.Lock()  # one child's line at a time, never two run into each other
+
+
 def _pump(stream: IO[str], prefix: str, run: SeedRun) -> None:
     """Copy a child's output to ours line by line, prefixed; keep its last line."""
     for line in stream:
         text = line.rstrip("\n")
         if text:
             run.detail = text
-        print(f"{prefix}{text}", flush=True)
+        with _OUTPUT:
+            sys.stdout.write(f"{prefix}{text}\n")
+            sys.stdout.flush()
 
 
 def train_in_parallel(runs: Sequence[SeedRun], jobs: int) -> int | None:
@@ -409,7 +414,8 @@ def train_in_parallel(runs: Sequence[SeedRun], jobs: int) -> int | None:
                 env.setdefault("OMP_NUM_THREADS", str(r.plan.cfg.torch_threads))
                 cmd = child_command(r)
                 shown = shlex.join(["python", *cmd[1:]])
-                print(f"seed {r.seed}: run directory: {r.plan.run_dir}; command: {shown}")
+                with _OUTPUT:
+                    print(f"seed {r.seed}: run directory: {r.plan.run_dir}; command: {shown}")
                 proc = subprocess.Popen(
                     cmd,
                     stdout=subprocess.PIPE,
