@@ -592,8 +592,11 @@ def test_jobs_train_seeds_in_child_processes_and_report_a_failed_one(
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize(
+    ("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"]
+)
 def test_ctrl_c_with_jobs_checkpoints_every_running_seed_and_starts_no_other(
-    tmp_path: Path,
+    tmp_path: Path, sig: int, code: int
 ) -> None:
     out = tmp_path / "runs"
     argv = [*TINY, "--total-timesteps=1000000", "--checkpoint-every=256", f"--output-dir={out}"]
@@ -609,15 +612,16 @@ def test_ctrl_c_with_jobs_checkpoints_every_running_seed_and_starts_no_other(
     )
     for seed in (0, 1):
         _wait_until_stepping(proc, out / f"fig7_n4_s{seed}")
-    proc.send_signal(signal.SIGINT)  # what Ctrl-C sends to the command's process
+    proc.send_signal(sig)  # SIGINT: what Ctrl-C sends to the command's process
     stdout, stderr = proc.communicate(timeout=300)
-    assert proc.returncode == 130, stdout + stderr
+    assert proc.returncode == code, stdout + stderr
     assert "Traceback" not in stdout + stderr
     assert sorted(p.name for p in out.iterdir()) == ["fig7_n4_s0", "fig7_n4_s1"]
     for seed in (0, 1):
         st = status(out / f"fig7_n4_s{seed}")
-        assert st["state"] == "interrupted" and st["signal"] == "SIGINT"
+        name = signal.Signals(sig).name
+        assert st["state"] == "interrupted" and st["signal"] == name
         assert (out / f"fig7_n4_s{seed}" / st["checkpoint"]).is_file()
-        assert f"[seed {seed}] swarm-env train: interrupted by SIGINT at " in stdout
+        assert f"[seed {seed}] swarm-env train: interrupted by {name} at " in stdout
         assert f"resume with: {st['resume_command']}" in stdout
     assert "seeds 0 1 2: 2 interrupted, 1 not started" in stdout

@@ -392,19 +392,19 @@ def train_in_parallel(runs: Sequence[SeedRun], jobs: int) -> int | None:
     """
     pending = list(runs)
     running: dict[subprocess.Popen[str], tuple[SeedRun, threading.Thread]] = {}
-    stop: list[int] = []
+    stop: list[int] = []  # the signals received, in order
+    sent: dict[subprocess.Popen[str], int] = {}  # how many of them each child was sent
 
-    def forward(signum: int, frame: FrameType | None) -> None:
+    def record(signum: int, frame: FrameType | None) -> None:
+        # Only recorded here; the loop below passes it on (a handler that touched `running`
+        # could meet it half-changed, and miss a child being started).
         stop.append(signum)
-        for proc in running:
-            if proc.poll() is None:
-                proc.send_signal(signum)
 
     previous = {}
     for sig in STOP_SIGNALS:
         # An ignored signal stays ignored, here and (inherited) in the children.
         if signal.getsignal(sig) is not signal.SIG_IGN:
-            previous[sig] = signal.signal(sig, forward)
+            previous[sig] = signal.signal(sig, record)
     try:
         while running or (pending and not stop):
             while pending and len(running) < jobs and not stop:
@@ -430,6 +430,11 @@ def train_in_parallel(runs: Sequence[SeedRun], jobs: int) -> int | None:
                 )
                 pump.start()
                 running[proc] = (r, pump)
+                sent[proc] = 0  # one started as a signal came in is sent it too
+            for proc in running:
+                while sent[proc] < len(stop) and proc.poll() is None:
+                    proc.send_signal(stop[sent[proc]])
+                    sent[proc] += 1
             for proc in [q for q in running if q.poll() is not None]:
                 r, pump = running.pop(proc)
                 pump.join()
