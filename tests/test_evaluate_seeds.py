@@ -306,3 +306,18 @@ def test_a_path_holding_an_equals_sign_is_a_spec_not_an_alias():
     assert ev.split_alias("runs/lr=1e-4/model.zip") == (None, "runs/lr=1e-4/model.zip")
     assert ev.split_alias("model:./lr=1e-4.zip") == (None, "model:./lr=1e-4.zip")
     assert ev.split_alias("attn=model:runs/a=b") == ("attn", "model:runs/a=b")
+
+
+def test_a_method_cell_says_how_many_training_seeds_had_a_value():
+    members = ["m[a]", "m[b]", "m[c]"]
+    res = ev.EvaluationResults(members, ["open"], [0, 1], {}, methods={"m": members})
+    for key in ev.METRIC_KEYS:
+        partial = key == "time_to_90pct_arrival_s"
+        v = ev.MetricSummary(5.0, 5.0, 5.0, 1) if partial else ev.MetricSummary(1.0, 0.0, 2.0, 3)
+        res.aggregate[("m", "open", key)] = v
+    header, rows = ev.table_rows(res, "open")
+    assert header == ["metric", "m (IQM, 3 training seeds)"]
+    by_key = dict(zip(ev.METRIC_KEYS, rows))
+    assert by_key["time_to_90pct_arrival_s"][1] == "5.00 [5.00, 5.00] (1 of 3 seeds)"
+    assert by_key["time_to_90pct_arrival_s"][0] == "time to 90% arrival (s) ↓"  # no episode note
+    assert by_key["final_goal_progress"][1] == "1.00 [0.00, 2.00]"

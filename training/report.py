@@ -62,8 +62,8 @@ def column_header(results: EvaluationResults, name: str) -> str:
 def table_rows(results: EvaluationResults, scenario: str) -> tuple[list[str], list[list[str]]]:
     """Header and rows of one scenario's table: one row per metric, one column per policy
     or method (``EvaluationResults.columns``). A policy's cell is its mean [CI] over the
-    evaluation seeds; a method's the IQM [CI] across its training seeds, with ``(n = k)``
-    when only k of them have a value."""
+    evaluation seeds; a method's the IQM [CI] across its training seeds, with ``(k of K
+    seeds)`` when only k of its K seeds have a value."""
     columns = results.columns
     header = ["metric", *(column_header(results, c) for c in columns)]
     rows = []
@@ -73,8 +73,9 @@ def table_rows(results: EvaluationResults, scenario: str) -> tuple[list[str], li
             v = results.get(c, scenario, m.key)
             cell = _cell(v)
             if c in results.methods:
-                if v.n not in (0, len(results.methods[c])):
-                    cell += f" (n = {v.n})"
+                k = len(results.methods[c])
+                if v.n not in (0, k):  # some training seeds had no value
+                    cell += f" ({v.n} of {k} seeds)"
             else:
                 ns.add(v.n)
             cells.append(cell)
