@@ -120,7 +120,7 @@ def bootstrap_ci(
         return MetricSummary(math.nan, math.nan, math.nan, 0)
     mean = float(x.mean())
     if n == 1 or np.all(x == x[0]):
-        # Every resample mean equals the mean (scipy refuses n = 1 and warns on constant data).
+        # Every resample mean equals the mean: no draw (scipy refuses n = 1; and no rounding).
         return MetricSummary(mean, mean, mean, n)
     res = bootstrap(
         (x,),
