@@ -17,6 +17,7 @@ import math
 import sys
 from pathlib import Path
 
+from training.callbacks import PAPER_KEYS
 from training.report import read_learning_curves, save_figure
 
 DEFAULT_TAGS = (
@@ -25,9 +26,7 @@ DEFAULT_TAGS = (
     "reward_terms/goal_progress",
     "reward_terms/safety",
     "reward_terms/obstacle_contact",
-    "paper/distance_matrix_error",
-    "paper/n_swarms",
-    "paper/goal_progress",
+    *PAPER_KEYS,
 )
 
 

@@ -125,6 +125,7 @@ def test_episode_metrics_on_a_hand_built_record():
     for s in states:
         rec.append(_state(*s), [0, 0, 0, 0])
     rec.episode_reward = -8.0
+    rec.inside_obstacle = 5
     m = ev.episode_metrics(rec)
     assert tuple(m) == ev.METRIC_KEYS
     assert m["episode_reward_per_robot"] == -2.0
@@ -133,6 +134,8 @@ def test_episode_metrics_on_a_hand_built_record():
     assert m["final_distance_matrix_error"] == 0.4
     assert m["time_mean_distance_matrix_error"] == pytest.approx(0.3)
     assert (m["final_n_components"], m["max_n_components"]) == (3.0, 3.0)
+    assert m["final_one_swarm"] == 0.0  # 3 swarms at the end
+    assert m["robot_steps_inside_obstacle"] == 5.0
     assert (m["splits"], m["merges"]) == (3.0, 1.0)  # 1 -> 2 -> 1 -> 3
     assert m["obstacle_contacts"] == 6.0
     assert m["min_pair_distance"] == pytest.approx(0.7)

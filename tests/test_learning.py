@@ -190,3 +190,32 @@ def test_a_training_run_imitates_first_and_logs_it(tmp_path: Path) -> None:
     losses = acc.Scalars("pretrain/loss")
     assert [e.step for e in losses] == [0, 1, 2]
     assert all(np.isfinite(e.value) for e in losses)
+
+
+def test_a_signal_during_imitation_marks_the_run_interrupted(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import json
+    import os
+    import signal
+
+    import training.trainer as trainer
+    from training.signals import TrainingInterrupted
+
+    def dagger_then_sigint(*args: object, **kwargs: object) -> list[dict[str, float]]:
+        os.kill(os.getpid(), signal.SIGINT)  # as Ctrl-C during the first round
+        return [{"round": 0.0, "samples": 1.0, "loss": 1.0, "dm_error": 1.0}]
+
+    monkeypatch.setattr(trainer, "dagger", dagger_then_sigint)
+    cfg = load_config(None, [*TINY_IMITATION, "total_timesteps=96", "progress_bar=false"])
+    with pytest.raises(TrainingInterrupted, match="while imitating") as info:
+        trainer.train(cfg, tmp_path / "run")
+    assert info.value.exit_code == 130
+    status = json.loads((tmp_path / "run" / "status.json").read_text())
+    assert (status["state"], status["signal"], status["checkpoint"]) == (
+        "interrupted",
+        "SIGINT",
+        None,
+    )
+    assert status["sessions"][-1]["outcome"] == "interrupted"
+    assert not (tmp_path / "run" / "checkpoints").exists()

@@ -625,3 +625,26 @@ def test_ctrl_c_with_jobs_checkpoints_every_running_seed_and_starts_no_other(
         assert f"[seed {seed}] swarm-env train: interrupted by {name} at " in stdout
         assert f"resume with: {st['resume_command']}" in stdout
     assert "seeds 0 1 2: 2 interrupted, 1 not started" in stdout
+
+
+def test_a_child_stopped_or_killed_from_outside_makes_the_exit_status_one() -> None:
+    import argparse
+
+    from training.train import SeedRun, _record_exit, exit_status
+
+    def ended(code: int) -> SeedRun:
+        run = SeedRun(seed=0, plan=None, args=argparse.Namespace())  # type: ignore[arg-type]
+        _record_exit(run, code)
+        return run
+
+    finished = ended(0)
+    assert finished.outcome == "finished"
+    for code in (-signal.SIGTERM, 128 + signal.SIGTERM):  # SIGTERM sent to the child alone
+        run = ended(code)
+        assert (run.outcome, run.signum) == ("interrupted", signal.SIGTERM)
+        assert exit_status([finished, run], stopped_by=None) == 1
+    killed = ended(-signal.SIGKILL)  # the OOM killer: no checkpoint, not resumable
+    assert killed.outcome == "failed" and "killed by SIGKILL" in killed.detail
+    assert exit_status([finished, killed], stopped_by=None) == 1
+    assert exit_status([finished, finished], stopped_by=None) == 0
+    assert exit_status([finished, killed], stopped_by=signal.SIGINT) == 130

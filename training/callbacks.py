@@ -98,6 +98,7 @@ class PaperMetricsCallback(BaseCallback):
         self.n_worlds = None if n_worlds is None else as_int("n_worlds", n_worlds, ge=1)
         self._venv: FlockingVecEnv | None = None
         self._previous = 0
+        self._n = 0
 
     def _on_training_start(self) -> None:
         venv = self.training_env.unwrapped
@@ -111,14 +112,16 @@ class PaperMetricsCallback(BaseCallback):
             raise ValueError(
                 f"PaperMetricsCallback(n_worlds={n}): the env has only {venv.n_worlds} worlds"
             )
+        self._n = n
         self._venv, self._previous = venv, venv.metrics_worlds
         venv.metrics_worlds = max(n, self._previous)
 
     def _on_step(self) -> bool:
         final = self.locals["infos"][0].get("final_metrics")
         if final:
-            for metrics in final.values():
-                self.record_episode(metrics)
+            for world, metrics in final.items():
+                if world < self._n:  # the env may score more worlds for someone else
+                    self.record_episode(metrics)
         return True
 
     def record_episode(self, metrics: Mapping[str, Any]) -> None:

@@ -124,7 +124,7 @@ class AttentionConfig:
     """Sizes of the ``"attention"`` policy's extractor (``training.features``).
 
     Attributes:
-        embed_dim: token width E, >= 4; the features are 3E wide.
+        embed_dim: token width E, >= 4; the features are 4E wide.
         n_heads: attention heads, >= 1, dividing ``embed_dim``.
     """
 

@@ -30,6 +30,8 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
+from swarm_env.params import ObservationLayout
+
 
 def _mlp(n_in: int, width: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(n_in, width), nn.ReLU(), nn.Linear(width, width), nn.ReLU())
@@ -78,7 +80,8 @@ class NeighborAttentionExtractor(BaseFeaturesExtractor):
         embed_dim: int = 64,
         n_heads: int = 4,
     ) -> None:
-        size = 2 + 3 * n_neighbors + n_lidar_rays
+        layout = ObservationLayout(n_neighbors, n_lidar_rays)
+        size = layout.size
         shape = tuple(observation_space.shape or ())
         if shape != (size,):
             raise ValueError(
@@ -92,6 +95,7 @@ class NeighborAttentionExtractor(BaseFeaturesExtractor):
         super().__init__(observation_space, features_dim=4 * embed_dim)
         self.n_neighbors = n_neighbors
         self.n_lidar_rays = n_lidar_rays
+        self.layout = layout
         self.n_heads = n_heads
         self.scale = float(scale)
         e = embed_dim
@@ -105,12 +109,12 @@ class NeighborAttentionExtractor(BaseFeaturesExtractor):
         self.keys_values2 = nn.Linear(e, 2 * e)
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
-        k = self.n_neighbors
+        k, at = self.n_neighbors, self.layout
         batch = observations.shape[0]
-        goal = observations[:, :2]
-        slots = observations[:, 2 : 2 + 2 * k].reshape(batch, k, 2) / self.scale
-        occupied = observations[:, 2 + 2 * k : 2 + 3 * k] > 0.5
-        lidar = observations[:, 2 + 3 * k :] / self.scale
+        goal = observations[:, at.goal]
+        slots = observations[:, at.neighbors].reshape(batch, k, 2) / self.scale
+        occupied = observations[:, at.neighbor_mask] > 0.5
+        lidar = observations[:, at.lidar] / self.scale
         # Replace the empty slots' content by zeros: they are masked out below, and this keeps
         # whatever an empty slot holds (even NaN, which a product by 0 would keep) out of the
         # arithmetic altogether.
@@ -136,7 +140,7 @@ def pad_observations(
 ) -> np.ndarray:
     """(B, 2 + 3K + L) observations with K slots -> (B, 2 + 3K' + L) with K' >= K slots,
     the new slots empty (zero position, mask 0), for a model trained with K' slots."""
-    k = n_neighbors
+    k, at = n_neighbors, ObservationLayout(n_neighbors, n_lidar_rays)
     if to_neighbors < k:
         raise ValueError(
             f"cannot pad {k} neighbour slots down to {to_neighbors}: a model trained with "
@@ -144,7 +148,7 @@ def pad_observations(
             f"n_neighbors <= {to_neighbors}"
         )
     b = batch.shape[0]
-    if batch.shape[1] != 2 + 3 * k + n_lidar_rays:
+    if batch.shape[1] != at.size:
         raise ValueError(
             f"observations of width {batch.shape[1]} do not match K={k}, L={n_lidar_rays}"
         )
@@ -154,11 +158,12 @@ def pad_observations(
     zeros2, zeros1 = np.zeros((b, 2 * extra), batch.dtype), np.zeros((b, extra), batch.dtype)
     return np.concatenate(
         [
-            batch[:, : 2 + 2 * k],
+            batch[:, at.goal],
+            batch[:, at.neighbors],
             zeros2,
-            batch[:, 2 + 2 * k : 2 + 3 * k],
+            batch[:, at.neighbor_mask],
             zeros1,
-            batch[:, 2 + 3 * k :],
+            batch[:, at.lidar],
         ],
         axis=1,
     )

@@ -106,8 +106,11 @@ class SB3Policy:
             and getattr(extractor, "n_lidar_rays", None) == params.n_lidar_rays
             and params.n_neighbors < trained_k
         ):
+            from training.features import pad_observations  # needs torch, as the model does
+
             self.pad_to = trained_k
             self.n_neighbors, self.n_lidar_rays = params.n_neighbors, params.n_lidar_rays
+            self._pad = pad_observations
         elif model_shape != (obs_dim,):
             raise PolicyError(
                 f"policy {name!r} expects observations of shape {model_shape}, the env gives "
@@ -126,9 +129,7 @@ class SB3Policy:
             return {}
         batch = np.stack([observations[a] for a in keys])
         if self.pad_to is not None:
-            from training.features import pad_observations  # needs torch, as the model does
-
-            batch = pad_observations(batch, self.n_neighbors, self.n_lidar_rays, self.pad_to)
+            batch = self._pad(batch, self.n_neighbors, self.n_lidar_rays, self.pad_to)
         if self.obs_normalizer is not None:
             batch = self.obs_normalizer(batch)
         actions, _ = self.model.predict(batch, deterministic=True)
@@ -218,6 +219,11 @@ def model_policy(spec: str) -> PolicyFactory:
     algo = getattr(sb3, algo_name.upper(), None)
     if algo is None:
         raise ValueError(f"policy {spec!r}: unknown SB3 algorithm {algo_name!r} in its config")
+    from training.vec_env import apply_torch_threads  # torch is imported by now
+
+    # One small forward pass per step: torch's default of a thread per core only makes the
+    # threads fight over the cores the env steps on; a count the process chose is kept.
+    apply_torch_threads("auto")
     try:
         model = algo.load(str(path), device="cpu")
     except Exception as e:  # a corrupt or foreign zip: any loader error is a bad argument

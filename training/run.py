@@ -6,7 +6,8 @@ resolves its policies (``training.policy_specs``): ``rules``, ``random``, ``zero
 ``model:PATH``. It lives in ``training`` because a learned model is loaded by this layer;
 it imports neither torch nor SB3 unless ``--policy`` names a model, so ``swarm-env run``
 works with the package alone, and a model without the train extra is one line saying what
-to install. A model runs with one torch thread, as in training.
+to install. A model runs with one torch thread unless the process chose a count
+(``training.policy_specs.model_policy``).
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ from collections.abc import Sequence
 
 from baselines.run import ResolvedPolicy, run_command
 from training.policy_specs import (
-    BUILTIN_POLICIES,
     checked_factory,
     policy_from_spec,
     policy_name,
@@ -26,14 +26,7 @@ def resolve_policy(spec: str, seed: int) -> ResolvedPolicy:
     """The policy of ``spec`` for an episode seeded ``seed``, checked (a policy that breaks
     the API is a ``PolicyError`` naming it) and named for the run's folder. For a model,
     torch is set to one thread."""
-    factory = policy_from_spec(spec)
-    if spec not in BUILTIN_POLICIES:
-        import torch  # imported already: the model was loaded
-
-        # One small forward pass per step: torch's default of a thread per core only makes
-        # the threads fight over the cores (the env steps on them too), so one thread is
-        # faster, as ``swarm-env train`` sets it (``torch_threads``).
-        torch.set_num_threads(1)
+    factory = policy_from_spec(spec)  # a model sets torch's threads (model_policy)
     return ResolvedPolicy(checked_factory(spec, factory, seed), policy_name(spec))
 
 

@@ -441,6 +441,10 @@ def train_in_parallel(runs: Sequence[SeedRun], jobs: int) -> int | None:
                 _record_exit(r, proc.returncode)
             time.sleep(0.05)
     finally:
+        for proc in running:  # this process failed: stop the children it supervised
+            if proc.poll() is None:
+                proc.terminate()
+                proc.wait()
         for sig, handler in previous.items():
             signal.signal(sig, signal.SIG_DFL if handler is None else handler)
     return stop[0] if stop else None
@@ -450,8 +454,11 @@ def _record_exit(run: SeedRun, code: int) -> None:
     """A child's outcome from its exit status (``main``'s: 0, 1, 2, 128 + signal)."""
     if code == 0:
         run.outcome, run.detail = "finished", ""
-    elif code < 0 or code - 128 in STOP_SIGNALS:
+    elif -code in STOP_SIGNALS or code - 128 in STOP_SIGNALS:
         run.outcome, run.signum = "interrupted", -code if code < 0 else code - 128
+    elif code < 0:  # killed by another signal (SIGKILL from the OOM killer...): no checkpoint
+        run.outcome = "failed"
+        run.detail = f"killed by {signal.Signals(-code).name}: {run.detail}"
     else:
         run.outcome = "failed"
         run.detail = f"exit status {code}: {run.detail}"
@@ -476,10 +483,11 @@ def summary(runs: Sequence[SeedRun]) -> str:
 
 
 def exit_status(runs: Sequence[SeedRun], stopped_by: int | None) -> int:
-    """128 + the signal if one stopped the seeds, else 1 if a seed failed, else 0."""
+    """128 + the signal if one stopped the seeds, else 1 if a seed did not finish (failed,
+    or stopped by a signal sent to it alone), else 0."""
     if stopped_by is not None:
         return 128 + stopped_by
-    return 1 if any(r.outcome == "failed" for r in runs) else 0
+    return 0 if all(r.outcome == "finished" for r in runs) else 1
 
 
 def main_seeds(args: argparse.Namespace) -> int:

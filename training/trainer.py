@@ -267,6 +267,8 @@ def _run(
                 e.signum, f"interrupted by {name} while making {run_dir}; nothing trained"
             ) from None
         raise _forced(record, model, e.signum) from None
+    except TrainingInterrupted:
+        raise  # already recorded as interrupted (a signal during imitation)
     except Exception as e:
         stop.hold()
         if record is not None:
