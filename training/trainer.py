@@ -182,18 +182,16 @@ def _imitate(model: PPO, cfg: TrainConfig, record: RunRecord, stop: SignalStop) 
     print(imitation_summary(rows))
 
 
-def _learn(
-    model: PPO, cfg: TrainConfig, record: RunRecord, stop: SignalStop, imitate: bool
-) -> bool:
-    """Imitate the teacher first if ``imitate``, then run ``learn()`` to
-    ``cfg.total_timesteps``; True if it finished, False if signalled."""
-    callbacks, stopper, bar = _callbacks(cfg, record, stop)
+def _set_logger(model: PPO, cfg: TrainConfig, record: RunRecord) -> None:
     outputs = ["stdout", "tensorboard"] if cfg.verbose >= 1 else ["tensorboard"]
     # One curve per run folder, tb/PPO_1, also for a resumed run (SB3's own numbering would
     # give a branch PPO_0 and cannot tell a branch from a continuation).
     model.set_logger(configure(str(record.run_dir / "tb" / f"{TB_NAME}_1"), outputs))
-    if imitate:
-        _imitate(model, cfg, record, stop)
+
+
+def _learn(model: PPO, cfg: TrainConfig, record: RunRecord, stop: SignalStop) -> bool:
+    """Run ``learn()`` to ``cfg.total_timesteps``; True if it finished, False if signalled."""
+    callbacks, stopper, bar = _callbacks(cfg, record, stop)
     try:
         model.learn(
             total_timesteps=cfg.total_timesteps - model.num_timesteps,
@@ -256,10 +254,13 @@ def _run(
         open_run_dir(run_dir, cfg, replace, in_place)
         start = model.num_timesteps
         record = RunRecord.start(run_dir, cfg, start, resume, in_place)
+        _set_logger(model, cfg, record)
+        if resume is None and cfg.pretrain.teacher:  # a resumed run never imitates again
+            t0 = time.perf_counter()
+            _imitate(model, cfg, record, stop)
+            print(f"imitation took {time.perf_counter() - t0:.1f} s")
         t0 = time.perf_counter()
-        finished = _learn(
-            model, cfg, record, stop, imitate=resume is None and bool(cfg.pretrain.teacher)
-        )
+        finished = _learn(model, cfg, record, stop)
     except ForcedStop as e:
         if record is None:
             name = signal.Signals(e.signum).name
