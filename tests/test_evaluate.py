@@ -13,33 +13,14 @@ from typing import Any
 
 import numpy as np
 import pytest
+from shared import run_evaluate as run_cli
 
-from swarm_env import cli
 from swarm_env.episode import EpisodeRecord
 from training import evaluate as ev
 
 # Small and short, so that the many episodes of these tests stay quick.
 SMALL = {"n_robots": 8, "max_cycles": 20}
 FAST_CI = 2000  # fewer resamples where the exact interval does not matter
-
-
-def run_cli(argv: list[str]) -> int:
-    """``swarm-env evaluate ARGV`` as the console script runs it: its exit status."""
-    try:
-        return cli.main(["evaluate", *argv])
-    except SystemExit as e:  # argparse's errors
-        return int(e.code or 0)
-
-
-@pytest.fixture
-def no_episodes(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Fail the test if the harness runs an episode: bad inputs must be found first."""
-
-    def run_episode(*args: Any, **kwargs: Any) -> Any:
-        raise AssertionError("an episode ran before the bad input was found")
-
-    # Patched where evaluate_policies looks it up, wherever that function lives.
-    monkeypatch.setattr(sys.modules[ev.evaluate_policies.__module__], "run_episode", run_episode)
 
 
 class GoalPolicy:

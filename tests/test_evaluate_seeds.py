@@ -6,35 +6,19 @@ from __future__ import annotations
 import csv
 import json
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from shared import run_evaluate as run_cli
 
-from swarm_env import cli
 from swarm_env.clitools import CommandError
 from training import evaluate as ev
 from training import report
 
 SMALL = {"n_robots": 6, "max_cycles": 12}
 FAST_CI = 300
-
-
-def run_cli(argv: list[str]) -> int:
-    try:
-        return cli.main(["evaluate", *argv])
-    except SystemExit as e:
-        return int(e.code or 0)
-
-
-@pytest.fixture
-def no_episodes(monkeypatch: pytest.MonkeyPatch) -> None:
-    def run_episode(*args: Any, **kwargs: Any) -> Any:
-        raise AssertionError("an episode ran before the bad input was found")
-
-    monkeypatch.setattr(sys.modules[ev.evaluate_policies.__module__], "run_episode", run_episode)
 
 
 def _const(action: tuple[float, float]) -> ev.PolicyFactory:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 from gymnasium import spaces
+from stable_baselines3 import PPO
 
 from swarm_env import flocking_v0
 from training.config import ConfigError, load_config
@@ -132,8 +133,8 @@ def test_config_chooses_the_policy_and_checks_it() -> None:
         load_config(None, ["attention.width=8"])
 
 
-@pytest.mark.parametrize("n_robots", [10, 100, 1000])
-def test_the_same_model_runs_at_any_number_of_robots(n_robots: int) -> None:
+def tiny_attention_model(*overrides: str) -> PPO:
+    """An untrained PPO with a small attention extractor, on 5 robots (plus ``overrides``)."""
     cfg = load_config(
         None,
         [
@@ -144,13 +145,19 @@ def test_the_same_model_runs_at_any_number_of_robots(n_robots: int) -> None:
             "env.n_robots=5",
             "ppo.n_steps=4",
             "ppo.batch_size=20",
+            *overrides,
         ],
     )
     venv = make_training_env(cfg, 0)
     try:
-        model = make_model(cfg, venv)
+        return make_model(cfg, venv)
     finally:
         venv.close()
+
+
+@pytest.mark.parametrize("n_robots", [10, 100, 1000])
+def test_the_same_model_runs_at_any_number_of_robots(n_robots: int) -> None:
+    model = tiny_attention_model()
     assert isinstance(model.policy.features_extractor, NeighborAttentionExtractor)
     env = flocking_v0.parallel_env(scenario="open", n_robots=n_robots, max_cycles=3)
     obs, _ = env.reset(seed=0)
@@ -164,24 +171,7 @@ def test_the_same_model_runs_at_any_number_of_robots(n_robots: int) -> None:
 def test_a_model_runs_in_an_env_with_fewer_neighbour_slots() -> None:
     from training.policy_specs import PolicyError, SB3Policy
 
-    cfg = load_config(
-        None,
-        [
-            "policy=attention",
-            "attention.embed_dim=8",
-            "attention.n_heads=2",
-            "n_worlds=1",
-            "env.n_robots=5",
-            "ppo.n_steps=4",
-            "ppo.batch_size=20",
-            "env.n_neighbors=8",
-        ],
-    )
-    venv = make_training_env(cfg, 0)
-    try:
-        model = make_model(cfg, venv)
-    finally:
-        venv.close()
+    model = tiny_attention_model("env.n_neighbors=8")
     env = flocking_v0.parallel_env(scenario="open", n_robots=30, n_neighbors=4)
     obs, _ = env.reset(seed=0)
     policy = SB3Policy(model, env)

@@ -14,21 +14,18 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from shared import TINY_TRAIN
+
 from swarm_env.cli import main
 from swarm_env.episode import run_episode, to_jsonable
 from swarm_env.render import PALETTE, ROBOT_COLOR
 from training.policy_specs import checked_factory, model_policy
+from training.vec_env import THREAD_VARIABLES
 
 TRAIN = [
     "train",
-    "--scenario=fig7",
-    "--n-robots=4",
-    "--n-worlds=2",
-    "--max-cycles=40",
-    "--set=ppo.n_steps=32",
-    "--set=ppo.batch_size=64",
-    "--set=ppo.n_epochs=1",
-    "--no-progress-bar",
+    *TINY_TRAIN,
+    "--set=ppo.n_epochs=1",  # the later --set wins
     "--total-timesteps=256",
     "--checkpoint-every=0",
 ]
@@ -62,7 +59,11 @@ def test_a_model_gets_the_rules_files_in_a_folder_named_after_its_run(
     monkeypatch.chdir(tmp_path)
     spec = f"model:{runs['default']}"
     threads = torch.get_num_threads()
-    torch.set_num_threads(2)
+    # What a fresh process has: torch's default count (one per core, as its inter-op pool)
+    # and no thread variable; the model's loading sets it to one (apply_torch_threads).
+    for name in THREAD_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    torch.set_num_threads(torch.get_num_interop_threads())
     try:
         assert main(["run", "--policy", spec, *TINY, "--frame-every", "5"]) == 0
         assert torch.get_num_threads() == 1  # as in training: a thread per core is slower

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from shared import TINY_TRAIN as TINY
 from stable_baselines3 import PPO
 
 import training.trainer as trainer_module
@@ -29,17 +30,6 @@ from training.signals import ForcedStop, SignalStop, TrainingInterrupted
 from training.vec_env import FlockingVecEnv
 
 ROOT = Path(__file__).resolve().parents[1]
-# A tiny run: 2 worlds x 4 robots, rollouts of 32 steps x 8 sub-envs = 256 timesteps.
-TINY = [
-    "--scenario=fig7",
-    "--n-robots=4",
-    "--n-worlds=2",
-    "--max-cycles=40",
-    "--set=ppo.n_steps=32",
-    "--set=ppo.batch_size=64",
-    "--set=ppo.n_epochs=2",
-    "--no-progress-bar",
-]
 RUN = "fig7_n4_s0"
 
 

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from shared import TINY_TRAIN as TINY
 from stable_baselines3 import PPO
 
 from swarm_env import flocking_v0
@@ -24,17 +25,6 @@ from training.train import main
 from training.trainer import train
 
 CONFIGS = sorted(glob.glob(str(Path(__file__).resolve().parents[1] / "configs" / "*.toml")))
-# A tiny run: 2 worlds x 4 robots, rollouts of 32 steps x 8 sub-envs = 256 timesteps.
-TINY = [
-    "--scenario=fig7",
-    "--n-robots=4",
-    "--n-worlds=2",
-    "--max-cycles=40",
-    "--set=ppo.n_steps=32",
-    "--set=ppo.batch_size=64",
-    "--set=ppo.n_epochs=2",
-    "--no-progress-bar",
-]
 
 
 def parameters(model: PPO) -> torch.Tensor:
