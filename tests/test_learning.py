@@ -11,7 +11,14 @@ from stable_baselines3 import PPO
 
 from baselines.lee_chong import LeeChongPolicy
 from training.config import TrainConfig, load_config
-from training.imitation import FreezeActor, actor_parameters, dagger, fit_actor, mean_actions
+from training.imitation import (
+    FreezeActor,
+    TeacherRegulariser,
+    actor_parameters,
+    dagger,
+    fit_actor,
+    mean_actions,
+)
 from training.trainer import make_model, make_training_env
 from training.vec_env import FlockingVecEnv
 
@@ -164,6 +171,35 @@ def test_freeze_actor_trains_only_the_critic_until_its_timestep() -> None:
     assert all(p.requires_grad for p in actor_parameters(model.policy))  # released at the end
     model.learn(96, callback=FreezeActor(96), reset_num_timesteps=False)  # past: all train
     assert not all(torch.equal(a, p) for a, p in zip(actor, actor_parameters(model.policy)))
+
+
+def test_the_teacher_regulariser_pulls_the_actor_to_the_teacher_after_each_update() -> None:
+    """A constant teacher: after PPO with the regulariser the mean action is that constant on
+    states never fitted; without it, PPO alone leaves it elsewhere. One fit per update once
+    the actor is free (``after``), none before."""
+    target = np.array([0.5, -0.25], np.float32)
+
+    def teacher(obs: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(target, (len(obs), 2))
+
+    cfg = load_config(None, TINY_IMITATION)
+    fresh = FlockingVecEnv(n_worlds=1, seed=123, **cfg.env).reset()
+
+    def distance(model: PPO) -> float:
+        with torch.no_grad():
+            mean = mean_actions(model.policy, torch.as_tensor(fresh)).numpy()
+        return float(np.abs(mean - target).max())
+
+    plain = model_of(cfg)
+    plain.learn(192)  # two rollouts of 2 worlds x 6 robots x 8 steps
+    model = model_of(cfg)
+    pull = TeacherRegulariser(teacher, epochs=200, batch_size=32, learning_rate=1e-2)
+    model.learn(192, callback=pull)
+    assert pull.fits == 2  # after the first update and after the last
+    assert distance(model) < 0.05 < distance(plain)
+    late = TeacherRegulariser(teacher, epochs=1, batch_size=32, learning_rate=1e-3, after=96)
+    model_of(cfg).learn(192, callback=late)
+    assert late.fits == 1  # the first rollout starts at 0 < 96: its update is the critic's
 
 
 def test_a_training_run_imitates_first_and_logs_it(tmp_path: Path) -> None:

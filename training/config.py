@@ -161,6 +161,10 @@ class PretrainConfig:
             exploration); a small value keeps PPO's first rollouts near the teacher.
         critic_timesteps: PPO timesteps with the actor frozen, to fit the value function to
             the imitated policy before its gradient moves the actor; >= 0.
+        bc_epochs: after each PPO update (once the actor is free), epochs of the same
+            least-squares fit to the teacher's actions on that rollout's observations
+            (``training.imitation.TeacherRegulariser``); 0 (the default): none, >= 0.
+        bc_learning_rate: Adam step size of that fit, > 0.
     """
 
     teacher: str = ""
@@ -171,6 +175,8 @@ class PretrainConfig:
     learning_rate: float = 1e-3
     log_std: float = -1.5
     critic_timesteps: int = 500_000
+    bc_epochs: int = 0
+    bc_learning_rate: float = 3e-4
 
     def __post_init__(self) -> None:
         put = object.__setattr__
@@ -186,6 +192,12 @@ class PretrainConfig:
         )
         put(self, "log_std", _float("pretrain.log_std", self.log_std, ge=-20, le=2))
         put(self, "critic_timesteps", _int("pretrain.critic_timesteps", self.critic_timesteps, 0))
+        put(self, "bc_epochs", _int("pretrain.bc_epochs", self.bc_epochs, 0))
+        put(
+            self,
+            "bc_learning_rate",
+            _float("pretrain.bc_learning_rate", self.bc_learning_rate, gt=0),
+        )
 
 
 TABLES: dict[str, type] = {

@@ -17,6 +17,14 @@ DAgger (Ross, Gordon & Bagnell, AISTATS 2011) uses that:
 Then ``FreezeActor`` keeps the actor fixed for the first ``critic_timesteps`` of PPO, so
 that the value function is fitted to the imitated policy before its advantages move the
 actor; otherwise the first updates follow a random critic and undo the imitation.
+
+PPO from the imitated weights still drifts away from the lattice (docs/results.md: the
+per-robot critic explains about a tenth of the return's variance, so most of each update is
+noise). ``TeacherRegulariser`` holds it near the teacher: after each PPO update it fits the
+actor, by the same least squares, to the teacher's actions on the observations of the
+rollout just used, for ``bc_epochs`` epochs. The labels are the teacher's on the states the
+current policy visits, as in DAgger's later rounds, so PPO is free to move where the
+teacher's action costs reward and is pulled back where it does not.
 """
 
 from __future__ import annotations
@@ -204,6 +212,74 @@ class FreezeActor(BaseCallback):
     def _on_training_end(self) -> None:
         if self.frozen:
             self._set(False)
+
+
+class TeacherRegulariser(BaseCallback):
+    """After each PPO update, ``epochs`` of least-squares fit of the actor to the teacher's
+    actions on the observations of the rollout that update used (module docstring).
+
+    The rollout's observations are taken at its end (SB3 replaces the buffer's arrays, not
+    their contents, when the next rollout starts, so no copy is needed) and fitted at the
+    start of the next rollout, after ``train()``. A rollout that starts before ``after``
+    timesteps is left out: its update is the critic's alone (``FreezeActor`` with the same
+    bound frees the actor at the first rollout start at or past it). The last epoch's loss
+    is logged as ``pretrain/regulariser_loss``.
+    """
+
+    def __init__(
+        self,
+        teacher: Callable[[np.ndarray], np.ndarray],
+        *,
+        epochs: int,
+        batch_size: int,
+        learning_rate: float,
+        after: int = 0,
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        self.teacher = teacher
+        self.epochs = epochs
+        self.batch_size = batch_size
+        self.learning_rate = learning_rate
+        self.after = after
+        self.rng = np.random.default_rng(seed)
+        self.pending: np.ndarray | None = None
+        self.active = False
+        self.fits = 0
+
+    def _on_rollout_end(self) -> None:
+        if self.active:
+            assert isinstance(self.model, PPO)
+            buffer = self.model.rollout_buffer
+            self.pending = buffer.observations.reshape(-1, buffer.observations.shape[-1])
+
+    def _fit(self) -> None:
+        if self.pending is None:
+            return
+        obs, self.pending = self.pending, None
+        policy = self.model.policy
+        assert isinstance(policy, ActorCriticPolicy)
+        loss = fit_actor(
+            policy,
+            obs,
+            self.teacher(obs).astype(np.float32),
+            epochs=self.epochs,
+            batch_size=self.batch_size,
+            learning_rate=self.learning_rate,
+            rng=self.rng,
+        )
+        self.fits += 1
+        self.logger.record("pretrain/regulariser_loss", loss)
+
+    def _on_rollout_start(self) -> None:
+        self._fit()
+        self.active = self.model.num_timesteps >= self.after
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_training_end(self) -> None:
+        self._fit()  # after the last update
 
 
 def imitation_summary(rows: list[dict[str, Any]]) -> str:

@@ -24,6 +24,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor
 
+from baselines.lee_chong import LeeChongPolicy
 from training.callbacks import (
     CheckpointEvery,
     PaperMetricsCallback,
@@ -34,7 +35,7 @@ from training.callbacks import (
 from training.checkpoints import first_line, load_model
 from training.config import TrainConfig
 from training.features import NeighborAttentionExtractor
-from training.imitation import FreezeActor, dagger, imitation_summary
+from training.imitation import FreezeActor, TeacherRegulariser, dagger, imitation_summary
 from training.run_folder import (
     MODEL_FILE,
     RunRecord,
@@ -108,8 +109,20 @@ def _callbacks(
 ) -> tuple[list[BaseCallback], StopOnSignal, ProgressBarCallback | None]:
     stopper = StopOnSignal(stop)
     callbacks: list[BaseCallback] = [stopper, RewardTermsCallback(), PaperMetricsCallback()]
-    if cfg.pretrain.teacher and cfg.pretrain.critic_timesteps > 0:
-        callbacks.append(FreezeActor(cfg.pretrain.critic_timesteps))
+    pre = cfg.pretrain
+    if pre.teacher and pre.critic_timesteps > 0:
+        callbacks.append(FreezeActor(pre.critic_timesteps))
+    if pre.teacher and pre.bc_epochs > 0:
+        callbacks.append(
+            TeacherRegulariser(
+                LeeChongPolicy(params=cfg.params).act,
+                epochs=pre.bc_epochs,
+                batch_size=pre.batch_size,
+                learning_rate=pre.bc_learning_rate,
+                after=pre.critic_timesteps,
+                seed=cfg.seed,
+            )
+        )
     if cfg.checkpoint_every > 0:
         callbacks.append(CheckpointEvery(record, max(1, cfg.checkpoint_every // cfg.num_envs)))
     bar = ProgressBarCallback() if cfg.progress_bar else None
