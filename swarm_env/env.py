@@ -254,6 +254,7 @@ class FlockingEnv(ParallelEnv):
             sensing_radius=p.sensing_radius,
             tolerance=p.du_tolerance,
             link_distance=p.link_distance,
+            safety_distance=p.safety_distance,
             polygons=w.field.polygons,
             start_positions=w.start_positions,
             goal_dir=w.goal_dir,

@@ -33,11 +33,12 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from swarm_env.checks import as_float, not_real, real_array
+from swarm_env.checks import as_float, as_int, not_real, real_array
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 SecondNeighbor = Literal["nearest", "shortest_path"]
+Pairs = tuple[IntArray, IntArray, FloatArray]  # (i, j, dist) of unordered pairs, i < j
 
 # Coordinates and lengths up to this: differences of two of them, squared and summed, stay
 # finite in float64 (1e308).
@@ -48,9 +49,15 @@ _REL_SLACK = 1e-9
 _MIN_DISPLACEMENT = 1e-12
 
 __all__ = [
+    "SPLIT_HOLD_STEPS",
     "arrival_fraction",
+    "close_pairs",
+    "debounced_counts",
     "distance_matrix_error",
     "goal_progress",
+    "hexatic_order",
+    "hexatic_per_robot",
+    "largest_swarm_aspect_ratio",
     "link_length_error",
     "lyapunov_terms",
     "min_pair_distance",
@@ -61,8 +68,11 @@ __all__ = [
     "obstacle_distances",
     "order_parameter",
     "pair_distances_within",
+    "six_neighbor_count",
     "split_merge_events",
+    "split_merge_events_debounced",
     "summary",
+    "swarm_aspect_ratios",
     "swarm_labels",
     "triangle_errors",
 ]
@@ -192,9 +202,7 @@ def _triangle_neighbors(
 
 
 # ---- pairs and neighbours at d_u ------------------------------------------------------------
-def pair_distances_within(
-    positions: ArrayLike, radius: float
-) -> tuple[IntArray, IntArray, FloatArray]:
+def pair_distances_within(positions: ArrayLike, radius: float) -> Pairs:
     """All unordered pairs of robots with ``dist <= radius``.
 
     Definition: the pairs (i, j) with i < j and ``dist(p_i, p_j) <= radius`` (float slack
@@ -207,8 +215,11 @@ def pair_distances_within(
     Returns:
         ``(i (P,), j (P,), dist (P,))``.
     """
-    pos = _as_positions(positions)
-    r = _positive(radius, "radius")
+    return _pairs_within(_as_positions(positions), _positive(radius, "radius"))
+
+
+def _pairs_within(pos: FloatArray, r: float) -> Pairs:
+    """``pair_distances_within`` of validated inputs."""
     if len(pos) < 2:
         empty = np.zeros(0, dtype=np.intp)
         return empty, empty.copy(), np.zeros(0)
@@ -223,6 +234,14 @@ def pair_distances_within(
     i, j, dist = i[keep], j[keep], dist[keep]
     order = np.lexsort((j, i))
     return i[order], j[order], dist[order]
+
+
+def _subset(pairs: Pairs, r: float) -> Pairs:
+    """The pairs of ``pairs`` (from ``_pairs_within`` of a radius >= r) within r: exactly
+    ``_pairs_within(pos, r)``, in the same order, by the same test on the same distances."""
+    i, j, dist = pairs
+    keep = dist <= r * (1 + _REL_SLACK)
+    return i[keep], j[keep], dist[keep]
 
 
 def neighbors_at_du(positions: ArrayLike, d_u: float = 1.0, tolerance: float = 0.1) -> IntArray:
@@ -242,13 +261,150 @@ def neighbors_at_du(positions: ArrayLike, d_u: float = 1.0, tolerance: float = 0
     """
     pos = _as_positions(positions)
     du = _positive(d_u, "d_u")
+    tol = _tolerance(tolerance)
+    return _counts_at_du(len(pos), pair_distances_within(pos, (1 + tol) * du), du, tol)
+
+
+def _tolerance(tolerance: float) -> float:
     tol = float(tolerance)
     if not (math.isfinite(tol) and tol >= 0):
         raise ValueError(f"tolerance must be a finite number >= 0, got {tolerance!r}")
-    i, j, dist = pair_distances_within(pos, (1 + tol) * du)
+    return tol
+
+
+def _counts_at_du(n: int, pairs: Pairs, du: float, tol: float) -> IntArray:
+    """``neighbors_at_du`` from the pairs within a radius >= (1 + tol)·d_u."""
+    i, j, dist = _subset(pairs, (1 + tol) * du)
     at = np.abs(dist - du) <= tol * du + _REL_SLACK * du
-    n = len(pos)
     return (np.bincount(i[at], minlength=n) + np.bincount(j[at], minlength=n)).astype(np.intp)
+
+
+def six_neighbor_count(positions: ArrayLike, d_u: float = 1.0, tolerance: float = 0.1) -> int:
+    """Number of robots with exactly 6 robots at d_u (the paper's "robots accompanied by 6
+    neighboring robots", §5).
+
+    Definition: the number of robots i whose ``neighbors_at_du`` count (same d_u, same
+    tolerance δ: ``|dist − d_u| <= δ·d_u``) is exactly 6. This is ``neighbor_histogram(...)
+    [6]`` whenever no robot has 7 or more robots at d_u (the histogram clips those into its
+    last bin; they are not counted here). In a perfect triangular lattice at spacing d_u it
+    is the number of interior robots.
+
+    Args:
+        positions: ``(N, 2)`` robot positions.
+        d_u: the uniform distance, > 0.
+        tolerance: δ, a fraction of d_u, >= 0.
+
+    Returns:
+        An int in 0 .. N.
+    """
+    return int(np.count_nonzero(neighbors_at_du(positions, d_u, tolerance) == 6))
+
+
+# ---- local hexagonal order ψ6 ----------------------------------------------------------------
+# Robots with fewer neighbours than this have no ψ6: with 1 or 2 the modulus is 1 or is set
+# by a single angle, which says nothing about a hexagonal arrangement.
+_HEXATIC_MIN_NEIGHBORS = 3
+
+
+def hexatic_per_robot(
+    positions: ArrayLike, d_u: float = 1.0, radius_factor: float = 1.2
+) -> FloatArray:
+    """Per-robot local bond-orientational (hexatic) order |ψ6|.
+
+    Definition: the neighbours of robot i are the robots j ≠ i with ``0 < dist(p_i, p_j) <=
+    radius_factor·d_u`` (float slack ``1e-9`` of that radius; a robot at the very same point
+    has no direction and is left out); n_i is their number. With θ_ij the angle of
+    ``p_j − p_i`` (any fixed axis: only multiples of 60° matter), ``ψ6_i = |(1/n_i) Σ_j
+    exp(6i·θ_ij)|`` for a robot with ``n_i >= 3``, NaN for a robot with fewer. 1 for every
+    robot of a perfect triangular lattice (interior or edge: its bonds are all multiples of
+    60° apart), 0 for an interior robot of a square lattice (bonds 90° apart), in [0, 1].
+
+    The default radius 1.2·d_u holds the six lattice neighbours at d_u with 20 % slack and
+    leaves out the next lattice distance, √3·d_u.
+
+    Args:
+        positions: ``(N, 2)`` robot positions.
+        d_u: the uniform distance, > 0.
+        radius_factor: the neighbour radius in units of d_u, > 0.
+
+    Returns:
+        ``(N,)`` float, NaN where undefined.
+    """
+    pos = _as_positions(positions)
+    r = _hexatic_radius(d_u, radius_factor)
+    return _hexatic_from_pairs(pos, pair_distances_within(pos, r), r)
+
+
+def hexatic_order(positions: ArrayLike, d_u: float = 1.0, radius_factor: float = 1.2) -> float:
+    """Mean local hexatic order of the swarm.
+
+    Definition: the mean of ``hexatic_per_robot`` (ψ6_i over the robots with at least 3
+    neighbours within ``radius_factor·d_u``); robots with fewer are left out; NaN if no
+    robot has 3. 1 for a perfect triangular lattice at spacing d_u, 0 for a square one
+    without its edges.
+
+    Args:
+        positions: ``(N, 2)`` robot positions.
+        d_u: the uniform distance, > 0.
+        radius_factor: the neighbour radius in units of d_u, > 0.
+
+    Returns:
+        A float in [0, 1], or NaN.
+    """
+    return _nanmean(hexatic_per_robot(positions, d_u, radius_factor))
+
+
+def _hexatic_radius(d_u: float, radius_factor: float) -> float:
+    du = _positive(d_u, "d_u")
+    factor = as_float("radius_factor", radius_factor, gt=0, le=_MAX_LENGTH)
+    return as_float("radius_factor·d_u", factor * du, gt=0, le=_MAX_LENGTH)
+
+
+def _hexatic_from_pairs(pos: FloatArray, pairs: Pairs, r: float) -> FloatArray:
+    """``hexatic_per_robot`` from the pairs within a radius >= r."""
+    i, j, dist = _subset(pairs, r)
+    apart = dist > 0
+    i, j, dist = i[apart], j[apart], dist[apart]
+    d = pos[j] - pos[i]
+    u = (d[:, 0] + 1j * d[:, 1]) / dist  # exp(iθ_ij)
+    u2 = u * u
+    z = u2 * u2 * u2  # exp(6iθ_ij) = exp(6iθ_ji): one value serves both robots of the pair
+    n = len(pos)
+    count = np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
+    re = np.bincount(i, z.real, minlength=n) + np.bincount(j, z.real, minlength=n)
+    im = np.bincount(i, z.imag, minlength=n) + np.bincount(j, z.imag, minlength=n)
+    out = np.full(n, np.nan)
+    ok = count >= _HEXATIC_MIN_NEIGHBORS
+    # |mean| <= 1 exactly; clip the rounding of a perfect lattice (1 + 1e-16).
+    out[ok] = np.minimum(np.hypot(re[ok], im[ok]) / count[ok], 1.0)
+    return out
+
+
+# ---- close pairs -----------------------------------------------------------------------------
+def close_pairs(positions: ArrayLike, safety_distance: float) -> int:
+    """Number of pairs of robots closer than the safety distance.
+
+    Definition: the number of unordered pairs (i, j), i < j, with ``dist(p_i, p_j) <
+    safety_distance`` (strictly, with no float slack: the test of the reward's safety term,
+    which penalises a robot whose nearest robot is closer than ``FlockingParams.
+    safety_distance``, 0.5·d_u by default). A pair exactly at the safety distance is not
+    close.
+
+    Args:
+        positions: ``(N, 2)`` robot positions.
+        safety_distance: the bound, > 0.
+
+    Returns:
+        An int in 0 .. N(N−1)/2.
+    """
+    pos = _as_positions(positions)
+    sd = _positive(safety_distance, "safety_distance")
+    return _close_from_pairs(pair_distances_within(pos, sd), sd)
+
+
+def _close_from_pairs(pairs: Pairs, sd: float) -> int:
+    """``close_pairs`` from the pairs within a radius >= sd."""
+    return int(np.count_nonzero(pairs[2] < sd))
 
 
 def neighbor_histogram(counts: ArrayLike, max_k: int = 6) -> IntArray:
@@ -435,7 +591,12 @@ def link_length_error(
     """
     du = _positive(d_u, "d_u")
     link = _default_link_distance(du) if link_distance is None else link_distance
-    _, _, dist = pair_distances_within(positions, _positive(link, "link_distance"))
+    return _link_error(pair_distances_within(positions, _positive(link, "link_distance")), du)
+
+
+def _link_error(links: Pairs, du: float) -> float:
+    """``link_length_error`` of the links (the pairs within the link distance)."""
+    dist = links[2]
     return float(np.mean(np.abs(dist - du)) / du) if dist.size else math.nan
 
 
@@ -455,10 +616,14 @@ def swarm_labels(positions: ArrayLike, link_distance: float) -> tuple[int, IntAr
         ``(n_components, labels (N,))``.
     """
     pos = _as_positions(positions)
-    n = len(pos)
-    i, j, _ = pair_distances_within(pos, link_distance)
+    return _labels(len(pos), pair_distances_within(pos, link_distance))
+
+
+def _labels(n: int, links: Pairs) -> tuple[int, IntArray]:
+    """``swarm_labels`` of N robots from their links (the pairs within the link distance)."""
     if n == 0:
         return 0, np.zeros(0, dtype=np.intp)
+    i, j, _ = links
     graph = coo_matrix((np.ones(len(i), dtype=np.int8), (i, j)), shape=(n, n)).tocsr()
     count, labels = connected_components(graph, directed=False)
     return int(count), np.asarray(labels, dtype=np.intp)
@@ -467,6 +632,83 @@ def swarm_labels(positions: ArrayLike, link_distance: float) -> tuple[int, IntAr
 def n_components(positions: ArrayLike, link_distance: float) -> int:
     """Number of swarms: the number of connected components of ``swarm_labels``."""
     return swarm_labels(positions, link_distance)[0]
+
+
+# A swarm whose smaller principal variance is at most this fraction of its larger one is
+# collinear (aspect ratio inf): the float rounding of the covariance of collinear points is
+# ~1e-16 of its larger variance, far below, while a ratio of axes up to 1e6 stays finite.
+_COLLINEAR_VARIANCE_RATIO = 1e-12
+
+
+def swarm_aspect_ratios(positions: ArrayLike, link_distance: float) -> FloatArray:
+    """Aspect ratio of each swarm: the ratio of its principal axes.
+
+    Definition: for swarm k of ``swarm_labels`` (same link distance, same labels), with
+    ``C_k`` the 2×2 covariance of its robots' positions and ``λ_max >= λ_min`` its
+    eigenvalues, the ratio ``sqrt(λ_max / λ_min)`` (the ratio of the standard deviations
+    along the principal axes; any normalisation of C_k cancels). 1 for a swarm of one robot
+    (or of robots all at one point: no extent) and for a swarm as spread along every axis
+    (a disc, a regular polygon, a square patch); ``inf`` for a swarm of 2 robots or of
+    collinear robots (``λ_min <= 1e-12·λ_max``, i.e. any ratio above 10^6). For a
+    rectangular patch of a × b robots at spacing d, ``sqrt((a² − 1)/(b² − 1))``.
+
+    Args:
+        positions: ``(N, 2)`` robot positions.
+        link_distance: the link bound, > 0 (e.g. ``FlockingParams.link_distance``).
+
+    Returns:
+        ``(n_components,)`` float, indexed by swarm label, each in [1, inf].
+    """
+    pos = _as_positions(positions)
+    count, labels = _labels(len(pos), pair_distances_within(pos, link_distance))
+    return _aspect_ratios(pos, count, labels)
+
+
+def largest_swarm_aspect_ratio(positions: ArrayLike, link_distance: float) -> float:
+    """Aspect ratio (``swarm_aspect_ratios``) of the swarm with the most robots; of the
+    lowest label among swarms tied for the most (the one holding the lowest robot index).
+    NaN for N = 0."""
+    pos = _as_positions(positions)
+    count, labels = _labels(len(pos), pair_distances_within(pos, link_distance))
+    return _largest_aspect_ratio(pos, count, labels)
+
+
+def _aspect_ratios(pos: FloatArray, count: int, labels: IntArray) -> FloatArray:
+    """``swarm_aspect_ratios`` from the swarms' labels: sums per swarm with bincount."""
+    if count == 0:
+        return np.zeros(0)
+    size = np.bincount(labels, minlength=count).astype(np.float64)
+    mean = np.column_stack(
+        [np.bincount(labels, pos[:, k], minlength=count) / size for k in (0, 1)]
+    )
+    c = pos - mean[labels]
+    # Each swarm's offsets scaled by their largest magnitude, so that the sums of squares
+    # neither overflow (coordinates up to 1e150) nor underflow (a tiny swarm far from others):
+    # the ratio does not depend on the scale.
+    scale = np.zeros(count)
+    np.maximum.at(scale, labels, np.abs(c).max(axis=1))
+    c = c / np.where(scale > 0, scale, 1.0)[labels, None]
+    sxx = np.bincount(labels, c[:, 0] * c[:, 0], minlength=count)
+    syy = np.bincount(labels, c[:, 1] * c[:, 1], minlength=count)
+    sxy = np.bincount(labels, c[:, 0] * c[:, 1], minlength=count)
+    half = 0.5 * (sxx + syy)
+    spread = np.hypot(0.5 * (sxx - syy), sxy)
+    lam_max = half + spread
+    lam_min = np.maximum(half - spread, 0.0)
+    out = np.full(count, np.inf)
+    out[lam_max == 0] = 1.0  # one robot, or all at one point
+    wide = lam_min > _COLLINEAR_VARIANCE_RATIO * lam_max
+    out[wide] = np.sqrt(lam_max[wide] / lam_min[wide])
+    return out
+
+
+def _largest_aspect_ratio(pos: FloatArray, count: int, labels: IntArray) -> float:
+    """``largest_swarm_aspect_ratio`` from the swarms' labels."""
+    if count == 0:
+        return math.nan
+    sizes = np.bincount(labels, minlength=count)
+    largest = np.flatnonzero(labels == int(np.argmax(sizes)))  # argmax: first, lowest label
+    return float(_aspect_ratios(pos[largest], 1, np.zeros(len(largest), dtype=np.intp))[0])
 
 
 def split_merge_events(component_counts: Sequence[int] | ArrayLike) -> tuple[int, int]:
@@ -488,6 +730,105 @@ def split_merge_events(component_counts: Sequence[int] | ArrayLike) -> tuple[int
         return 0, 0
     diff = np.diff(c)
     return int(diff[diff > 0].sum()), int(-diff[diff < 0].sum())
+
+
+SPLIT_HOLD_STEPS = 10
+"""Default ``hold`` of ``debounced_counts``: 10 steps, 1 s at dt = 0.1 s. A lattice link
+near the link distance flickers in and out for a few steps as robots jostle, splitting off
+and re-joining a robot or a row each time (one fig7 episode counts 175 raw splits); a
+separation that lasts 1 s is a swarm the paper would draw."""
+
+
+def _int_series(values: Sequence[int] | ArrayLike, name: str) -> NDArray[np.int64]:
+    """A 1-D series of integers (ints or integer-valued floats) as int64, or ValueError."""
+    if isinstance(values, range):  # a Sequence that real_array does not take as is
+        values = list(values)
+    arr = real_array(values)
+    if arr is None:
+        if np.size(values) == 0:
+            return np.zeros(0, dtype=np.int64)
+        raise ValueError(f"{name} must be real numbers, got {not_real(values)}")
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be a 1-D series, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
+        raise ValueError(f"{name} must be integers")
+    if arr.size and np.max(np.abs(arr)) > 2**53:
+        raise ValueError(f"{name} must lie within ±2**53")
+    return arr.astype(np.int64)
+
+
+def debounced_counts(
+    counts: Sequence[int] | ArrayLike,
+    t: Sequence[int] | ArrayLike,
+    hold: int = SPLIT_HOLD_STEPS,
+) -> NDArray[np.int64]:
+    """The swarm count with hysteresis: a change is accepted only once it has lasted.
+
+    Definition: ``counts[k]`` is the swarm count recorded at step ``t[k]`` (t strictly
+    increasing, not necessarily every step). A *run* is a maximal stretch of consecutive
+    records with the same count; a run starting at record k has, at its record m, held for
+    ``t[m] − t[k] + 1`` steps (the steps t[k] .. t[m]; between records the count is taken
+    to be what was last seen). The smoothed count s starts at ``s[0] = counts[0]``; at
+    record m, ``s[m] = counts[m]`` if the run holding m has held for at least ``hold``
+    steps by then, else ``s[m] = s[m − 1]``, the last accepted count. A change that reverts
+    (or changes again) before it has held ``hold`` steps is never accepted; a run still too
+    short at the end of the series is not accepted either. It is causal: s[m] depends on
+    records 0 .. m only. With ``hold = 1`` every change is accepted at once: s = counts.
+
+    Worked example, ``hold = 3``, t = 0 .. 7 (every step)::
+
+        counts  1 2 1 1 3 3 3 3
+        s       1 1 1 1 1 1 3 3
+
+    the 2 at t = 1 lasts one step and is ignored; the 3 starting at t = 4 has held three
+    steps at t = 6 and is accepted there. With records every 2 steps, t = 0, 2, 4, 6 and
+    counts 1, 3, 3, 3, the 3 has held 1 step at t = 2, 3 steps at t = 4: s = 1, 1, 3, 3.
+
+    Args:
+        counts: the swarm count at each record (e.g. ``EpisodeRecord.n_components``), ints
+            >= 0.
+        t: the step of each record, strictly increasing ints, as long as ``counts``.
+        hold: the steps a new count must last to be accepted, an int >= 1 (default
+            ``SPLIT_HOLD_STEPS``).
+
+    Returns:
+        ``(len(counts),)`` int64, the smoothed count.
+    """
+    c = _int_series(counts, "counts")
+    steps = _int_series(t, "t")
+    h = as_int("hold", hold, ge=1, hint="steps a new swarm count must last")
+    if c.shape != steps.shape:
+        raise ValueError(f"counts and t must have the same length, got {c.size} and {steps.size}")
+    if c.size and np.min(c) < 0:
+        raise ValueError("counts must be >= 0")
+    if np.any(np.diff(steps) <= 0):
+        raise ValueError("t must be strictly increasing")
+    if c.size == 0:
+        return c
+    index = np.arange(c.size)
+    # The first record of the run that holds each record.
+    start = np.maximum.accumulate(np.where(np.r_[True, c[1:] != c[:-1]], index, 0))
+    accepted = steps - steps[start] + 1 >= h
+    accepted[0] = True
+    last = np.maximum.accumulate(np.where(accepted, index, 0))  # the last accepted record
+    return c[last]
+
+
+def split_merge_events_debounced(
+    counts: Sequence[int] | ArrayLike,
+    t: Sequence[int] | ArrayLike,
+    hold: int = SPLIT_HOLD_STEPS,
+) -> tuple[int, int]:
+    """Split and merge events that last: ``split_merge_events`` of ``debounced_counts(counts,
+    t, hold)``. A change of the count that reverts within ``hold`` steps (link flicker)
+    counts neither a split nor a merge; one that lasts counts once, by its size, when it
+    is accepted. ``hold = 1`` gives ``split_merge_events(counts)``. E.g. counts [1, 2, 1, 1,
+    3, 3, 3, 3] at t = 0 .. 7 give (3, 1) raw and (2, 0) with hold = 3.
+
+    Returns:
+        ``(splits, merges)``.
+    """
+    return split_merge_events(debounced_counts(counts, t, hold))
 
 
 def min_pair_distance(positions: ArrayLike) -> float:
@@ -639,6 +980,7 @@ def summary(
     sensing_radius: float | None = None,
     tolerance: float = 0.1,
     link_distance: float | None = None,
+    safety_distance: float | None = None,
     polygons: Sequence[ArrayLike] = (),
     start_positions: ArrayLike | None = None,
     goal_dir: ArrayLike | None = None,
@@ -652,24 +994,43 @@ def summary(
     - ``neighbors_at_du``: list of per-robot counts (``neighbors_at_du`` with ``tolerance``);
     - ``neighbor_histogram``: list of max_k + 1 = 7 bins (``neighbor_histogram``);
     - ``mean_neighbors_at_du``: mean of those counts (NaN for N = 0);
+    - ``six_neighbors``: ``six_neighbor_count`` (robots with exactly 6 at d_u);
+    - ``hexatic_order``: ``hexatic_order`` (mean ψ6 over robots with >= 3 robots within
+      1.2·d_u; NaN if none);
     - ``distance_matrix_error``: ``distance_matrix_error`` (s1 nearest, s2 on the shortest
       path, within SB);
     - ``link_length_error``: ``link_length_error`` with ``link_distance``;
     - ``n_components``: ``n_components`` with ``link_distance``;
+    - ``largest_swarm_aspect_ratio``: ``largest_swarm_aspect_ratio`` with ``link_distance``
+      (inf for a largest swarm of 2 or collinear robots, NaN for N = 0);
     - ``min_pair_distance``: ``min_pair_distance``;
+    - ``close_pairs``: ``close_pairs`` with ``safety_distance``;
     - ``min_obstacle_clearance``: ``obstacle_clearance`` over ``polygons``;
     - ``goal_progress``: ``goal_progress`` (NaN without ``start_positions`` and ``goal_dir``);
     - ``arrival_fraction``: ``arrival_fraction`` (NaN without ``goal_dir`` and ``goal_offset``).
 
-    Defaults: ``sensing_radius = 3.5·d_u`` and ``link_distance = (1+√3)/2·d_u``, as in
-    ``FlockingParams``. Time-series metrics (split/merge events, arrival time, order
-    parameter) need more than one state and are left to the caller.
+    Defaults: ``sensing_radius = 3.5·d_u``, ``link_distance = (1+√3)/2·d_u`` and
+    ``safety_distance = 0.5·d_u``, as in ``FlockingParams``. The pair metrics share one
+    neighbour query (of the largest radius) and the swarm metrics one labelling; each value
+    is the one its own function returns, bit for bit. Time-series metrics (split/merge
+    events, arrival time, order parameter) need more than one state and are left to the
+    caller.
     """
     pos = _as_positions(positions)
     du = _positive(d_u, "d_u")
     sb = 3.5 * du if sensing_radius is None else sensing_radius
-    link = _default_link_distance(du) if link_distance is None else link_distance
-    counts = neighbors_at_du(pos, du, tolerance)
+    link = _positive(
+        _default_link_distance(du) if link_distance is None else link_distance, "link_distance"
+    )
+    safety = _positive(0.5 * du if safety_distance is None else safety_distance, "safety_distance")
+    tol = _tolerance(tolerance)
+    hexatic_r = _hexatic_radius(du, 1.2)
+    n = len(pos)
+    # Every pair metric below selects its pairs from these by the test of its own radius.
+    pairs = _pairs_within(pos, _positive(max((1 + tol) * du, link, safety, hexatic_r), "radius"))
+    links = _subset(pairs, link)
+    counts = _counts_at_du(n, pairs, du, tol)
+    n_swarms, labels = _labels(n, links)
     progress = math.nan
     if start_positions is not None and goal_dir is not None:
         progress = goal_progress(pos, start_positions, goal_dir)
@@ -677,14 +1038,18 @@ def summary(
     if goal_dir is not None and goal_offset is not None:
         arrived = arrival_fraction(pos, goal_dir, goal_offset)
     return {
-        "n_robots": len(pos),
+        "n_robots": n,
         "neighbors_at_du": counts.tolist(),
         "neighbor_histogram": neighbor_histogram(counts).tolist(),
-        "mean_neighbors_at_du": float(counts.mean()) if len(pos) else math.nan,
+        "mean_neighbors_at_du": float(counts.mean()) if n else math.nan,
+        "six_neighbors": int(np.count_nonzero(counts == 6)),
+        "hexatic_order": _nanmean(_hexatic_from_pairs(pos, pairs, hexatic_r)),
         "distance_matrix_error": distance_matrix_error(pos, sb, du),
-        "link_length_error": link_length_error(pos, du, link),
-        "n_components": n_components(pos, link),
+        "link_length_error": _link_error(links, du),
+        "n_components": n_swarms,
+        "largest_swarm_aspect_ratio": _largest_aspect_ratio(pos, n_swarms, labels),
         "min_pair_distance": min_pair_distance(pos),
+        "close_pairs": _close_from_pairs(_subset(pairs, safety), safety),
         "min_obstacle_clearance": obstacle_clearance(pos, polygons),
         "goal_progress": progress,
         "arrival_fraction": arrived,
