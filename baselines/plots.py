@@ -46,21 +46,52 @@ def plot_series(
     path: Path,
     title: str,
     labels: Sequence[str] | None = None,
+    smoothed: str | None = None,
+    smoothed_label: str = "smoothed",
 ) -> Path:
-    """One metric over time, one line per episode."""
+    """One metric over time, one line per episode.
+
+    ``key`` names a series of the records (an ``EpisodeRecord`` attribute, one value per
+    recorded step). With ``smoothed`` (another such series, e.g. ``"n_components_smoothed"``)
+    each episode's ``key`` is drawn thin and light as "raw" and its ``smoothed`` series bold
+    in the same colour, labelled ``smoothed_label``, under a legend.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, rec in enumerate(records):
         lab = labels[i] if labels else f"N = {rec.n_robots}"
-        ax.plot(np.asarray(rec.t) * rec.dt, getattr(rec, key), label=lab, drawstyle="steps-post")
+        time_s = np.asarray(rec.t) * rec.dt
+        if smoothed is None:
+            ax.plot(time_s, getattr(rec, key), label=lab, drawstyle="steps-post")
+            continue
+        color = colors[i % len(colors)]
+        one = len(records) == 1 and not labels  # one episode: the legend names raw / smoothed
+        ax.plot(
+            time_s,
+            getattr(rec, key),
+            color=color,
+            alpha=0.35,
+            linewidth=0.8,
+            drawstyle="steps-post",
+            label="raw" if one else f"{lab}, raw",
+        )
+        ax.plot(
+            time_s,
+            getattr(rec, smoothed),
+            color=color,
+            linewidth=2.2,
+            drawstyle="steps-post",
+            label=smoothed_label if one else f"{lab}, {smoothed_label}",
+        )
     ax.set_xlabel("time (s)")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    if len(records) > 1 or labels:
+    if len(records) > 1 or labels or smoothed is not None:
         ax.legend(fontsize=8)
     return save_figure(fig, path)

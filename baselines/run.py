@@ -3,11 +3,12 @@
 ``swarm-env run --policy SPEC`` runs one episode of a policy (default ``rules``, the
 paper's rule controller) and writes, into one output folder: a video of the episode, the
 paper's Fig. 8 plot (robots with k = 0…6 neighbours at d_u over time), the number of swarms
-over time and a metrics summary (``metrics.json``), and prints the summary and the folder it
-wrote. Every policy gets the same files from the same code. In the video a policy that
-reports its behaviours (the rules: ``behaviors`` and ``last_behavior``) has its robots
-coloured by behaviour, named in a legend under the picture; any other policy's robots are
-drawn in one colour, under a legend that names the policy.
+over time (raw, and smoothed by ``metrics.debounced_counts``) and a metrics summary
+(``metrics.json``), and prints the summary and the folder it wrote. Every policy gets the
+same files from the same code. In the video a policy that reports its behaviours (the
+rules: ``behaviors`` and ``last_behavior``) has its robots coloured by behaviour, named in
+a legend under the picture; any other policy's robots are drawn in one colour, under a
+legend that names the policy.
 
 The folder follows the rule of every ``swarm-env`` command (``swarm_env.clitools``):
 ``--out`` (default ``runs/run-SCENARIO-nN-seedS`` for the rules,
@@ -42,6 +43,7 @@ from swarm_env.clitools import (
     positive_int,
 )
 from swarm_env.episode import EpisodeRecord, Policy, PolicyFactory, run_episode, write_json
+from swarm_env.metrics import SPLIT_HOLD_STEPS
 from swarm_env.params import ACTIVATIONS, FRAMES
 from swarm_env.scenarios import SCENARIOS
 
@@ -219,16 +221,31 @@ def write_run(plan: RunPlan, result: RunResult) -> list[Path]:
     title = run_title(rec, plan.policy_name)
     written.append(plot_neighbor_counts([rec], out / "fig8_neighbors_at_du.png", title))
     written.append(
-        plot_series([rec], "n_components", "number of swarms", out / "swarms.png", title)
+        plot_series(
+            [rec],
+            "n_components",
+            "number of swarms",
+            out / "swarms.png",
+            title,
+            smoothed="n_components_smoothed",
+            smoothed_label=smoothed_swarms_label(rec.dt),
+        )
     )
     doc = {
         "policy": plan.policy,
         "behaviors": list(result.behaviors),  # the names of behavior_counts' columns
         "summary": rec.summary(),
-        "series": rec.__dict__,
+        # The smoothed swarm count is a property, computed from n_components and t.
+        "series": {**rec.__dict__, "n_components_smoothed": rec.n_components_smoothed},
     }
     written.append(write_json(out / "metrics.json", doc))
     return written
+
+
+def smoothed_swarms_label(dt: float) -> str:
+    """The legend of the smoothed swarm count: its hold rule (``metrics.debounced_counts``)."""
+    hold = SPLIT_HOLD_STEPS
+    return f"smoothed: a change counts once it lasts {hold} steps ({hold * dt:g} s)"
 
 
 def run_title(rec: EpisodeRecord, policy: str | None = None) -> str:
@@ -245,7 +262,9 @@ def print_summary(summary: dict[str, Any]) -> None:
         ("robots with k=0..6 at d_u (final)", summary["final_neighbor_histogram"]),
         ("Distance-Matrix error (final)", f"{summary['final_distance_matrix_error']:.4f}"),
         ("swarms: final / max", f"{summary['final_n_components']} / {summary['max_n_components']}"),
-        ("split / merge events", f"{summary['splits']} / {summary['merges']}"),
+        ("swarms, smoothed: final", summary["final_n_components_smoothed"]),
+        ("split / merge events, lasting", f"{summary['splits']} / {summary['merges']}"),
+        ("split / merge events, raw", f"{summary['raw_splits']} / {summary['raw_merges']}"),
         ("obstacle contacts", summary["obstacle_contacts"]),
         ("robot-steps inside an obstacle", summary["robot_steps_inside_obstacle"]),
         ("min pair distance", f"{summary['min_pair_distance']:.3f}"),

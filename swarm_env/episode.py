@@ -49,6 +49,10 @@ class EpisodeRecord:
     neighbor_histogram: list[list[int]] = field(default_factory=list)
     mean_neighbors_at_du: list[float] = field(default_factory=list)
     n_components: list[int] = field(default_factory=list)
+    six_neighbors: list[int] = field(default_factory=list)
+    hexatic_order: list[float] = field(default_factory=list)
+    largest_swarm_aspect_ratio: list[float] = field(default_factory=list)
+    close_pairs: list[int] = field(default_factory=list)
     distance_matrix_error: list[float] = field(default_factory=list)
     goal_progress: list[float] = field(default_factory=list)
     arrival_fraction: list[float] = field(default_factory=list)
@@ -72,15 +76,35 @@ class EpisodeRecord:
             "arrival_fraction",
             "min_pair_distance",
             "min_obstacle_clearance",
+            "hexatic_order",
+            "largest_swarm_aspect_ratio",
         ):
             getattr(self, key).append(float(metrics[key]))
-        self.n_components.append(int(metrics["n_components"]))
+        for key in ("n_components", "six_neighbors", "close_pairs"):
+            getattr(self, key).append(int(metrics[key]))
         self.obstacle_contacts.append(int(metrics["obstacle_contacts"]))
         self.behavior_counts.append([int(v) for v in behavior_counts])
 
+    @property
+    def n_components_smoothed(self) -> list[int]:
+        """The swarm count with hysteresis: ``metrics.debounced_counts(n_components, t,
+        metrics.SPLIT_HOLD_STEPS)``, a change accepted once it has held 10 steps."""
+        return M.debounced_counts(self.n_components, self.t, M.SPLIT_HOLD_STEPS).tolist()
+
     def summary(self) -> dict[str, Any]:
-        """Scalar results of the episode."""
-        splits, merges = M.split_merge_events(self.n_components)
+        """Scalar results of the episode.
+
+        ``splits`` and ``merges`` count the changes of the smoothed swarm count
+        (``metrics.split_merge_events_debounced`` with ``SPLIT_HOLD_STEPS`` = 10 steps over
+        the recorded ``t``): a split that re-joins within 10 steps (link flicker) counts
+        nothing. ``raw_splits`` and ``raw_merges`` count every change of the recorded count
+        (``metrics.split_merge_events``). ``final_n_components`` and ``max_n_components``
+        are of the raw count, ``final_n_components_smoothed`` of the smoothed one; the
+        other ``final_*`` values are those of the last recorded state.
+        """
+        raw_splits, raw_merges = M.split_merge_events(self.n_components)
+        smoothed = self.n_components_smoothed
+        splits, merges = M.split_merge_events(smoothed)
         arrival = np.asarray(self.arrival_fraction)
         reached = np.flatnonzero(arrival >= 0.9)
         final_hist = self.neighbor_histogram[-1]
@@ -96,8 +120,15 @@ class EpisodeRecord:
             "final_distance_matrix_error": self.distance_matrix_error[-1],
             "final_n_components": self.n_components[-1],
             "max_n_components": max(self.n_components),
+            "final_n_components_smoothed": smoothed[-1],
             "splits": splits,
             "merges": merges,
+            "raw_splits": raw_splits,
+            "raw_merges": raw_merges,
+            "final_six_neighbors": self.six_neighbors[-1],
+            "final_hexatic_order": self.hexatic_order[-1],
+            "final_largest_swarm_aspect_ratio": self.largest_swarm_aspect_ratio[-1],
+            "final_close_pairs": self.close_pairs[-1],
             "obstacle_contacts": self.obstacle_contacts[-1],
             "robot_steps_inside_obstacle": self.inside_obstacle,
             "min_pair_distance": float(np.min(self.min_pair_distance)),

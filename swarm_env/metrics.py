@@ -678,9 +678,7 @@ def _aspect_ratios(pos: FloatArray, count: int, labels: IntArray) -> FloatArray:
     if count == 0:
         return np.zeros(0)
     size = np.bincount(labels, minlength=count).astype(np.float64)
-    mean = np.column_stack(
-        [np.bincount(labels, pos[:, k], minlength=count) / size for k in (0, 1)]
-    )
+    mean = np.column_stack([np.bincount(labels, pos[:, k], minlength=count) / size for k in (0, 1)])
     c = pos - mean[labels]
     # Each swarm's offsets scaled by their largest magnitude, so that the sums of squares
     # neither overflow (coordinates up to 1e150) nor underflow (a tiny swarm far from others):

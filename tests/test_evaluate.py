@@ -91,6 +91,10 @@ def _state(t: int, mean_nb: float, dm: float, comps: int, arrival: float) -> dic
         "min_pair_distance": 1.0 - 0.1 * t,
         "min_obstacle_clearance": math.inf,
         "n_components": comps,
+        "six_neighbors": 0,
+        "hexatic_order": math.nan,
+        "largest_swarm_aspect_ratio": 1.0,
+        "close_pairs": 0,
         "obstacle_contacts": 2 * t,
     }
 
