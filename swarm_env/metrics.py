@@ -314,10 +314,11 @@ def hexatic_per_robot(
     Definition: the neighbours of robot i are the robots j ≠ i with ``0 < dist(p_i, p_j) <=
     radius_factor·d_u`` (float slack ``1e-9`` of that radius; a robot at the very same point
     has no direction and is left out); n_i is their number. With θ_ij the angle of
-    ``p_j − p_i`` (any fixed axis: only multiples of 60° matter), ``ψ6_i = |(1/n_i) Σ_j
-    exp(6i·θ_ij)|`` for a robot with ``n_i >= 3``, NaN for a robot with fewer. 1 for every
-    robot of a perfect triangular lattice (interior or edge: its bonds are all multiples of
-    60° apart), 0 for an interior robot of a square lattice (bonds 90° apart), in [0, 1].
+    ``p_j − p_i`` from the x axis (the modulus does not depend on the axis), ``ψ6_i =
+    |(1/n_i) Σ_j exp(6i·θ_ij)|`` for a robot with ``n_i >= 3``, NaN for a robot with
+    fewer; in [0, 1]. 1 for every such robot of a perfect triangular lattice at spacing d_u,
+    interior or edge (its bonds are all multiples of 60° apart), 0 for an interior robot of
+    a square lattice (bonds 90° apart: e^{6iθ} = 1, −1, 1, −1).
 
     The default radius 1.2·d_u holds the six lattice neighbours at d_u with 20 % slack and
     leaves out the next lattice distance, √3·d_u.
@@ -340,8 +341,8 @@ def hexatic_order(positions: ArrayLike, d_u: float = 1.0, radius_factor: float =
 
     Definition: the mean of ``hexatic_per_robot`` (ψ6_i over the robots with at least 3
     neighbours within ``radius_factor·d_u``); robots with fewer are left out; NaN if no
-    robot has 3. 1 for a perfect triangular lattice at spacing d_u, 0 for a square one
-    without its edges.
+    robot has 3. 1 for a perfect triangular lattice at spacing d_u, 0 for the interior of a
+    square lattice.
 
     Args:
         positions: ``(N, 2)`` robot positions.
@@ -807,8 +808,8 @@ def debounced_counts(
     # The first record of the run that holds each record.
     start = np.maximum.accumulate(np.where(np.r_[True, c[1:] != c[:-1]], index, 0))
     accepted = steps - steps[start] + 1 >= h
-    accepted[0] = True
-    last = np.maximum.accumulate(np.where(accepted, index, 0))  # the last accepted record
+    # The last accepted record; before any, record 0 (s[0] = counts[0]).
+    last = np.maximum.accumulate(np.where(accepted, index, 0))
     return c[last]
 
 
