@@ -734,8 +734,8 @@ def split_merge_events(component_counts: Sequence[int] | ArrayLike) -> tuple[int
 SPLIT_HOLD_STEPS = 10
 """Default ``hold`` of ``debounced_counts``: 10 steps, 1 s at dt = 0.1 s. A lattice link
 near the link distance flickers in and out for a few steps as robots jostle, splitting off
-and re-joining a robot or a row each time (one fig7 episode counts 175 raw splits); a
-separation that lasts 1 s is a swarm the paper would draw."""
+and re-joining a robot or a row each time, so the raw count of a fig7 episode holds some
+hundred splits that undo themselves; a separation that lasts 1 s is a group of its own."""
 
 
 def _int_series(values: Sequence[int] | ArrayLike, name: str) -> NDArray[np.int64]:
