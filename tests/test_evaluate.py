@@ -121,7 +121,9 @@ def test_episode_metrics_on_a_hand_built_record():
     assert (m["final_n_components"], m["max_n_components"]) == (3.0, 3.0)
     assert m["final_one_swarm"] == 0.0  # 3 swarms at the end
     assert m["robot_steps_inside_obstacle"] == 5.0
-    assert (m["splits"], m["merges"]) == (3.0, 1.0)  # 1 -> 2 -> 1 -> 3
+    assert (m["raw_splits"], m["raw_merges"]) == (3.0, 1.0)  # 1 -> 2 -> 1 -> 3
+    # None of those counts lasts the 10 steps of the hysteresis (one step each).
+    assert (m["splits"], m["merges"]) == (0.0, 0.0)
     assert m["obstacle_contacts"] == 6.0
     assert m["min_pair_distance"] == pytest.approx(0.7)
     assert m["final_goal_progress"] == pytest.approx(0.3)
@@ -147,7 +149,7 @@ def test_goal_policy_beats_zero_on_goal_progress_and_its_ci_collapses():
     assert zero == ev.MetricSummary(0.0, 0.0, 0.0, 3)
     assert goal.low > zero.high
     # The lattice does not change when everyone moves alike or stands still.
-    for key in ("splits", "merges"):
+    for key in ("splits", "merges", "raw_splits", "raw_merges"):
         assert res.get("goal", "open", key).mean == 0.0
     assert len(res.episodes) == 6 and len(res.records[("goal", "open")]) == 3
     assert [r["seed"] for r in res.episodes if r["policy"] == "zero"] == [0, 1, 2]

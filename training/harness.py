@@ -59,8 +59,10 @@ METRICS: tuple[MetricSpec, ...] = (
     MetricSpec("final_n_components", "swarms, final", "lower"),
     MetricSpec("final_one_swarm", "one swarm at the end (fraction of episodes)", "higher"),
     MetricSpec("max_n_components", "swarms, max", "lower"),
-    MetricSpec("splits", "split events", ""),
-    MetricSpec("merges", "merge events", ""),
+    MetricSpec("splits", "split events (lasting)", ""),
+    MetricSpec("merges", "merge events (lasting)", ""),
+    MetricSpec("raw_splits", "split events, raw", ""),
+    MetricSpec("raw_merges", "merge events, raw", ""),
     MetricSpec("obstacle_contacts", "obstacle contacts (robot-steps)", "lower"),
     MetricSpec("robot_steps_inside_obstacle", "inside an obstacle (robot-steps)", "lower"),
     MetricSpec("min_pair_distance", "min pair distance", "higher"),
@@ -256,7 +258,7 @@ def episode_metrics(rec: EpisodeRecord) -> dict[str, float]:
     Final values are those of the last recorded state; time-means average the recorded
     states after the reset (t >= 1; the start state is the same for every policy, so it is
     left out), skipping states where the metric is undefined (NaN). The rest comes from
-    ``EpisodeRecord.summary`` (split/merge events, min pair distance over the episode, time
+    ``EpisodeRecord.summary`` (split/merge events, lasting and raw, min pair distance over the episode, time
     to 90% arrival: the first recorded time with ``arrival_fraction >= 0.9``, NaN if never).
     """
     s = rec.summary()
@@ -272,6 +274,8 @@ def episode_metrics(rec: EpisodeRecord) -> dict[str, float]:
         "max_n_components": float(s["max_n_components"]),
         "splits": float(s["splits"]),
         "merges": float(s["merges"]),
+        "raw_splits": float(s["raw_splits"]),
+        "raw_merges": float(s["raw_merges"]),
         "obstacle_contacts": float(s["obstacle_contacts"]),
         "robot_steps_inside_obstacle": float(s["robot_steps_inside_obstacle"]),
         "min_pair_distance": float(s["min_pair_distance"]),
