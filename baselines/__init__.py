@@ -4,6 +4,12 @@ Policies here act from the environment's observations alone, exactly as a learne
 does, so they can be scored by the same evaluation harness.
 """
 
-from baselines.lee_chong import BEHAVIORS, ControllerChoices, LeeChongPolicy
+from baselines.lee_chong import (
+    BEHAVIORS,
+    DEFAULT_READING,
+    READINGS,
+    ControllerChoices,
+    LeeChongPolicy,
+)
 
-__all__ = ["BEHAVIORS", "ControllerChoices", "LeeChongPolicy"]
+__all__ = ["BEHAVIORS", "DEFAULT_READING", "READINGS", "ControllerChoices", "LeeChongPolicy"]

@@ -29,7 +29,8 @@ at norm 1. A fourth code, **isolated**, marks robots that see no robot at all.
 
 Points the paper leaves open are parameters of ``LeeChongPolicy`` (``choices.
 ControllerChoices``); ``docs/controller.md`` gives the reason for each default and what was
-measured.
+measured. Whole readings of the paper, each a ``ControllerChoices``, are named in
+``readings.READINGS`` (``LeeChongPolicy(env, reading="hybrid")``).
 
 The rule kernels work on complex points x + iy in the frame of each robot's area direction
 (``geometry.NeighborFrame``), vectorised over a leading robot axis; the only loop is the
@@ -38,11 +39,18 @@ it stops changing.
 
 Modules: ``geometry`` (complex points, the neighbour frame, tie-breaking), ``algorithm1``,
 ``maintenance`` (the sector rule, shared with partition), ``partition`` (passageways),
-``unification`` (other-swarm detection and the unification rule), ``choices`` and
-``policy``.
+``unification`` (other-swarm detection and the unification rule), ``choices``,
+``readings`` and ``policy``.
 """
 
-from baselines.lee_chong.choices import ISOLATED_MODES, NAVIGATION_READINGS, ControllerChoices
+from baselines.lee_chong.choices import (
+    ISOLATED_MODES,
+    NAVIGATION_READINGS,
+    PARTITION_TRIGGERS,
+    PASSAGEWAY_BOUNDS,
+    UNIFICATION_GATES,
+    ControllerChoices,
+)
 from baselines.lee_chong.maintenance import NO_ROBOT, VIRTUAL
 from baselines.lee_chong.policy import (
     BEHAVIORS,
@@ -52,17 +60,23 @@ from baselines.lee_chong.policy import (
     UNIFICATION,
     LeeChongPolicy,
 )
+from baselines.lee_chong.readings import DEFAULT_READING, READINGS
 from baselines.lee_chong.unification import detects_other_swarm
 
 __all__ = [
     "BEHAVIORS",
+    "DEFAULT_READING",
     "ISOLATED",
     "ISOLATED_MODES",
     "MAINTENANCE",
     "NAVIGATION_READINGS",
     "NO_ROBOT",
     "PARTITION",
+    "PARTITION_TRIGGERS",
+    "PASSAGEWAY_BOUNDS",
+    "READINGS",
     "UNIFICATION",
+    "UNIFICATION_GATES",
     "VIRTUAL",
     "ControllerChoices",
     "LeeChongPolicy",

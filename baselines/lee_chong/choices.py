@@ -7,8 +7,11 @@ from dataclasses import dataclass
 
 from swarm_env.checks import as_choice, as_float, as_int
 
-NAVIGATION_READINGS = ("literal", "leader_drift", "drift")
+NAVIGATION_READINGS = ("literal", "leader_drift", "drift", "hybrid")
 ISOLATED_MODES = ("goal", "stay")
+UNIFICATION_GATES = ("other_swarm", "area")
+PARTITION_TRIGGERS = ("forward", "path", "corridor")
+PASSAGEWAY_BOUNDS = ("obstacle_or_edge", "obstacles")
 
 
 @dataclass(frozen=True)
@@ -22,9 +25,23 @@ class ControllerChoices:
         area_half_angle: half-angle of A(G) (and of A(U)), degrees, in (0, 180].
         partition_half_angle: half-angle of A(|f|max), degrees, in (0, 180]; None: the
             same as ``area_half_angle``.
-        forward_half_angle: half-angle of the forward field in which obstacles trigger
-            partition and passageways are sought, degrees, in (0, 180].
+        forward_half_angle: half-angle of the forward field in which passageways are
+            sought (and, with ``partition_trigger="forward"``, obstacles trigger
+            partition), degrees, in (0, 180].
+        partition_trigger: which obstacles trigger partition: "forward" (a blocked ray in
+            the forward field: the default), "path" (a blocked ray within
+            ``path_half_angle`` of G: "an obstacle in its path", §4.2) or "corridor" (a
+            blocked ray in the forward field whose hit point lies within
+            ``path_half_width``·d_u of the line through the robot along G: the strip it
+            would sweep).
+        path_half_angle: half-angle of the path cone of ``partition_trigger="path"``,
+            degrees, in (0, 180].
+        path_half_width: half-width of the strip of ``partition_trigger="corridor"``, in
+            units of d_u, > 0.
         free_fraction: a lidar ray is free when its range >= free_fraction·SB, in (0, 1].
+        passageway_bounds: what may close a passageway: "obstacle_or_edge" (an obstacle,
+            or the SB edge: the default) or "obstacles" (an obstacle on both sides; a
+            robot that sees no such gap ahead falls back to the default rule).
         du_tolerance: a robot is "at d_u" (D_u of unification) when |dist − d_u| <=
             du_tolerance·d_u, in (0, 0.5).
         step_tolerance: slack on unification's 60° steps, degrees, in [0, 30).
@@ -32,6 +49,9 @@ class ControllerChoices:
             another swarm, > 0.
         min_other_swarm: robots of another component needed to recognise another swarm,
             an int >= 1.
+        unification_gate: which robots of A(U) may be unification's s1: "other_swarm" (only
+            the robots of the other swarm that made the robot unify: the default) or
+            "area" (any robot in A(U), as the paper's text reads).
         isolated: what a robot that sees nobody does: "goal" (move toward p_v at full speed,
             i.e. along G or f_max) or "stay".
         navigation: how the swarm advances toward the goal: "literal" (p_ti only: measured,
@@ -44,11 +64,16 @@ class ControllerChoices:
     area_half_angle: float = 95.0
     partition_half_angle: float | None = 60.0
     forward_half_angle: float = 90.0
+    partition_trigger: str = "forward"
+    path_half_angle: float = 15.0
+    path_half_width: float = 1.0
     free_fraction: float = 1.0
+    passageway_bounds: str = "obstacle_or_edge"
     du_tolerance: float = 0.3
     step_tolerance: float = 15.0
     link_factor: float = 0.5 * (1.0 + math.sqrt(3.0))
     min_other_swarm: int = 3
+    unification_gate: str = "other_swarm"
     isolated: str = "goal"
     navigation: str = "drift"
     drift: float = 0.7
@@ -68,11 +93,25 @@ class ControllerChoices:
             "forward_half_angle",
             as_float("forward_half_angle", self.forward_half_angle, gt=0, le=180),
         )
+        put(
+            "partition_trigger",
+            as_choice("partition_trigger", self.partition_trigger, PARTITION_TRIGGERS),
+        )
+        put("path_half_angle", as_float("path_half_angle", self.path_half_angle, gt=0, le=180))
+        put("path_half_width", as_float("path_half_width", self.path_half_width, gt=0))
         put("free_fraction", as_float("free_fraction", self.free_fraction, gt=0, le=1))
+        put(
+            "passageway_bounds",
+            as_choice("passageway_bounds", self.passageway_bounds, PASSAGEWAY_BOUNDS),
+        )
         put("du_tolerance", as_float("du_tolerance", self.du_tolerance, gt=0, lt=0.5))
         put("step_tolerance", as_float("step_tolerance", self.step_tolerance, ge=0, lt=30))
         put("link_factor", as_float("link_factor", self.link_factor, gt=0))
         put("drift", as_float("drift", self.drift, ge=0, le=1))
         put("min_other_swarm", as_int("min_other_swarm", self.min_other_swarm, ge=1))
+        put(
+            "unification_gate",
+            as_choice("unification_gate", self.unification_gate, UNIFICATION_GATES),
+        )
         put("isolated", as_choice("isolated", self.isolated, ISOLATED_MODES))
         put("navigation", as_choice("navigation", self.navigation, NAVIGATION_READINGS))

@@ -77,16 +77,25 @@ def _roll_table(n_rays: int) -> IntArray:
 
 
 def _obstacle_ahead(
-    blocked: BoolArray, goal: ComplexArray, ray: ComplexArray, cos_forward: float
+    blocked: BoolArray,
+    goal: ComplexArray,
+    ray: ComplexArray,
+    cos_forward: float,
+    lidar: FloatArray | None = None,
+    half_width: float | None = None,
 ) -> BoolArray:
     """(N,) whether a blocked ray lies within the forward field (cos of its angle to G at
-    least ``cos_forward``)."""
+    least ``cos_forward``) and, if ``half_width`` is given, its hit point lies within
+    ``half_width`` of the line through p_i along G (``lidar`` gives the ranges)."""
     obstacle_ahead = np.zeros(len(blocked), dtype=bool)
     # Only robots with some obstacle within SB can have one ahead: the forward field is
     # computed for those alone (most robots, most of the time, see no obstacle at all).
     seeing = np.nonzero(blocked.any(axis=1))[0]
     if len(seeing):
-        forward = (ray[None, :] * np.conj(goal[seeing])[:, None]).real >= cos_forward
+        relative = ray[None, :] * np.conj(goal[seeing])[:, None]  # ray directions, G = +x
+        forward = relative.real >= cos_forward
+        if half_width is not None and lidar is not None:
+            forward &= lidar[seeing] * np.abs(relative.imag) <= half_width
         obstacle_ahead[seeing] = (forward & blocked[seeing]).any(axis=1)
     return obstacle_ahead
 
@@ -112,10 +121,11 @@ def _goal_frame_rings(
 
 def _gaps_in_field(
     ranges: FloatArray, directions: ComplexArray, field: BoolArray, free: BoolArray, sb: float
-) -> tuple[IntArray, IntArray, FloatArray, ComplexArray]:
+) -> tuple[IntArray, IntArray, FloatArray, ComplexArray, BoolArray]:
     """The runs of free rays inside ``field`` (rays of a ring already rolled so the field is
     contiguous; ``directions`` their unit directions), with their bounding points. Returns
-    (owner row, rank of the run in its row, width, centre) per run."""
+    (owner row, rank of the run in its row, width, centre, closed by obstacles on both
+    sides) per run."""
     n_rays = ranges.shape[1]
     open_ = field & free
     starts = open_.copy()
@@ -137,21 +147,36 @@ def _gaps_in_field(
     directions_flat = directions.ravel()
     p_hit = ranges.ravel()[out] * directions_flat[out]
     right, left = np.split(np.where(hit, p_hit, sb * directions_flat[edge]), 2)
-    return owner, rank, np.abs(left - right), 0.5 * (left + right)
+    hit_right, hit_left = np.split(hit, 2)
+    return owner, rank, np.abs(left - right), 0.5 * (left + right), hit_right & hit_left
 
 
 def _all_gaps(
-    ranges: FloatArray, directions: ComplexArray, forward: BoolArray, free: BoolArray, sb: float
+    ranges: FloatArray,
+    directions: ComplexArray,
+    forward: BoolArray,
+    free: BoolArray,
+    sb: float,
+    bounded_only: bool = False,
 ) -> tuple[IntArray, IntArray, FloatArray, ComplexArray]:
     """``_gaps_in_field`` of the forward field; rows with no forward passageway search the
-    whole ring (a robot facing a wall turns to the side)."""
-    owner, rank, width, center = _gaps_in_field(ranges, directions, forward, free, sb)
+    whole ring (a robot facing a wall turns to the side).
+
+    ``bounded_only``: a row with a forward run closed by obstacles on both sides keeps only
+    such runs; a row without one keeps all its runs (the default rule)."""
+    owner, rank, width, center, bounded = _gaps_in_field(ranges, directions, forward, free, sb)
+    if bounded_only and len(owner):
+        has_bounded = np.zeros(len(ranges), dtype=bool)
+        has_bounded[owner[bounded]] = True
+        keep = bounded | ~has_bounded[owner]
+        # Ranks stay unique within a row, which is all ``_favourites`` needs of them.
+        owner, rank, width, center = owner[keep], rank[keep], width[keep], center[keep]
     has_forward = np.zeros(len(ranges), dtype=bool)
     has_forward[owner] = True
     if not has_forward.all():
         walled = np.flatnonzero(~has_forward)
         ring = np.ones((len(walled), ranges.shape[1]), dtype=bool)
-        ring_owner, ring_rank, ring_width, ring_center = _gaps_in_field(
+        ring_owner, ring_rank, ring_width, ring_center, _ = _gaps_in_field(
             ranges[walled], directions[walled], ring, free[walled], sb
         )
         owner = np.concatenate([owner, walled[ring_owner]])
@@ -213,6 +238,9 @@ def find_passageways(
     sensing_radius: float,
     forward_half_angle: float,
     free_fraction: float,
+    trigger_half_angle: float | None = None,
+    bounds: str = "obstacle_or_edge",
+    trigger_half_width: float | None = None,
 ) -> Passageways:
     """Passageways from the lidar ring (paper §4.2, Fig. 5), vectorised over robots.
 
@@ -230,13 +258,27 @@ def find_passageways(
 
     If the forward field holds no passageway, the whole ring is searched; if there is none
     at all, ``direction`` is the most open forward ray and ``found`` is False.
+
+    ``trigger_half_angle`` (radians; None: ``forward_half_angle``): an obstacle triggers
+    partition (``obstacle_ahead``) when a blocked ray lies within it of G; a narrow cone
+    reads "an obstacle in its path". ``trigger_half_width`` (a length; None: no limit)
+    narrows the trigger further to hit points within that distance of the line through
+    p_i along G: the strip the robot would sweep. ``bounds="obstacles"``: a robot whose
+    forward field holds a run closed by obstacles on both sides ("bounded") considers only
+    those; one without any keeps the runs closed by the SB edge too (the default rule
+    above).
     """
+    if bounds not in ("obstacle_or_edge", "obstacles"):
+        raise ValueError(f"bounds must be 'obstacle_or_edge' or 'obstacles', got {bounds!r}")
     n_rays = lidar.shape[1]
     sb = sensing_radius
     eps = 1e-6 * sb
     ray, _ = _ray_tables(n_rays)
     cos_forward = math.cos(forward_half_angle) - 1e-9
-    obstacle_ahead = _obstacle_ahead(lidar < sb - eps, goal, ray, cos_forward)
+    cos_trigger = cos_forward if trigger_half_angle is None else math.cos(trigger_half_angle) - 1e-9
+    obstacle_ahead = _obstacle_ahead(
+        lidar < sb - eps, goal, ray, cos_trigger, lidar, trigger_half_width
+    )
 
     # Robots that see no obstacle ahead keep G; the rest is computed for the others only.
     direction = goal.copy()
@@ -248,7 +290,9 @@ def find_passageways(
     ranges, ray_directions = _goal_frame_rings(lidar, ahead_rows, goal_ahead, sb)
     forward = ray_directions.real >= cos_forward
     free = ranges >= free_fraction * sb - eps
-    owner, rank, width, center = _all_gaps(ranges, ray_directions, forward, free, sb)
+    owner, rank, width, center = _all_gaps(
+        ranges, ray_directions, forward, free, sb, bounded_only=bounds == "obstacles"
+    )
     distance = np.abs(center)
     magnitude = width / np.maximum(distance, eps)
     found, favourite = _favourites(owner, rank, magnitude, center, n_ahead, n_rays)

@@ -24,6 +24,7 @@ from baselines.lee_chong.geometry import (
 )
 from baselines.lee_chong.maintenance import VIRTUAL, sector_rule
 from baselines.lee_chong.partition import find_passageways
+from baselines.lee_chong.readings import DEFAULT_READING, reading_choices
 from baselines.lee_chong.unification import other_swarm_slots, unification_rule
 from swarm_env.checks import check_known, not_real, real_array
 from swarm_env.params import FlockingParams, ObservationLayout
@@ -39,9 +40,11 @@ class LeeChongPolicy:
     """The paper's rule controller as a policy: observation in, action out, per robot.
 
     Reads ``d_u``, SB, ``d_v``, ``max_step`` and the observation layout from
-    ``env.unwrapped.params`` (or ``params=``); keyword ``choices`` are the fields of
-    ``ControllerChoices`` (validated: a bad value or an unknown name raises ``ValueError``
-    naming it).
+    ``env.unwrapped.params`` (or ``params=``). ``reading`` names the base choices, an entry
+    of ``READINGS`` (``"default"``: ``ControllerChoices()``); keyword ``choices`` are fields
+    of ``ControllerChoices`` that override single fields of it (validated: a bad value, an
+    unknown field or an unknown reading raises ``ValueError`` naming it). ``reading`` and
+    ``choices`` keep what was asked for; ``choices`` is the ``ControllerChoices`` in force.
 
     ``act(batch)`` maps (N, obs_dim) observations to (N, 2) float32 actions in each robot's
     frame: (p_ti − p_i)/max_step, norm capped at 1. ``__call__`` does the same on the
@@ -59,7 +62,12 @@ class LeeChongPolicy:
     behaviors: tuple[str, ...] = BEHAVIORS
 
     def __init__(
-        self, env: Any = None, *, params: FlockingParams | None = None, **choices: Any
+        self,
+        env: Any = None,
+        *,
+        reading: str = DEFAULT_READING,
+        params: FlockingParams | None = None,
+        **choices: Any,
     ) -> None:
         if params is None:
             if env is None:
@@ -72,9 +80,11 @@ class LeeChongPolicy:
                 )
         if not isinstance(params, FlockingParams):
             raise ValueError(f"params must be a FlockingParams, got {type(params).__name__}")
+        base = reading_choices(reading)
         check_known("LeeChongPolicy choices", choices, _CHOICE_NAMES)
         self.params = params
-        self.choices = ControllerChoices(**choices)
+        self.reading: str = str(reading)
+        self.choices = dataclasses.replace(base, **choices) if choices else base
         self.layout: ObservationLayout = params.layout
         self.last_behavior = np.zeros(0, dtype=np.int8)
 
@@ -95,6 +105,17 @@ class LeeChongPolicy:
             float(params.sensing_radius),
             math.radians(choices.forward_half_angle),
             choices.free_fraction,
+            trigger_half_angle=(
+                math.radians(choices.path_half_angle)
+                if choices.partition_trigger == "path"
+                else None
+            ),
+            bounds=choices.passageway_bounds,
+            trigger_half_width=(
+                choices.path_half_width * params.d_u
+                if choices.partition_trigger == "corridor"
+                else None
+            ),
         )
         obstacle_ahead = passageways.obstacle_ahead
         # The area direction: f_max for robots that see an obstacle ahead, else G (Fig. 2).
@@ -121,9 +142,12 @@ class LeeChongPolicy:
         if choices.navigation != "literal" and choices.drift > 0:
             # §2 "maintenance while navigating toward a goal": a common advance along the
             # area direction (docs/controller.md, "How the swarm navigates").
-            pushed = (
-                has_robot if choices.navigation == "drift" else has_robot & (triangle.s1 == VIRTUAL)
-            )
+            if choices.navigation == "drift":
+                pushed = has_robot
+            elif choices.navigation == "leader_drift":
+                pushed = has_robot & (triangle.s1 == VIRTUAL)
+            else:  # "hybrid": f_max moves every robot in partition, p_v the leaders elsewhere
+                pushed = has_robot & (obstacle_ahead | (triangle.s1 == VIRTUAL))
             target = target + np.where(pushed, (choices.drift * params.max_step) * direction, 0.0)
 
         isolated = ~has_robot
@@ -171,7 +195,7 @@ class LeeChongPolicy:
             params.d_u,
             choices.du_tolerance,
             math.radians(choices.step_tolerance),
-            other,
+            other if choices.unification_gate == "other_swarm" else None,
         )
         return rows[result.ok], result.triangle.target[result.ok]
 
