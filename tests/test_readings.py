@@ -182,6 +182,26 @@ def test_corridor_trigger_is_the_strip_the_robot_sweeps() -> None:
     assert policy(partition_trigger="corridor").targets(behind)[1].tolist() == [MAINTENANCE]
 
 
+def test_partition_range_counts_only_near_obstacles() -> None:
+    far = obs_row(TRIANGLE, lidar_with({0: 3.0}))
+    near = obs_row(TRIANGLE, lidar_with(GAPS))  # obstacles at 2 d_u
+    batch = np.stack([far, near])
+    assert policy().targets(batch)[1].tolist() == [PARTITION, PARTITION]
+    assert policy(partition_range=2.5).targets(batch)[1].tolist() == [MAINTENANCE, PARTITION]
+    # Once triggered, the passageways are those of the whole SB: the same as the default's.
+    lidar = lidar_with(GAPS).astype(float)[None]
+    goal = np.ones(1, dtype=np.complex128)
+    full = find_passageways(lidar, goal, SB, math.pi / 2, 1.0)
+    ranged = find_passageways(lidar, goal, SB, math.pi / 2, 1.0, trigger_range=2.5)
+    assert np.array_equal(full.direction, ranged.direction)
+    assert np.array_equal(full.width, ranged.width)
+
+
+def test_partition_range_at_sb_is_the_default(batches: dict[str, np.ndarray]) -> None:
+    for batch in batches.values():
+        assert policy(partition_range=SB).act(batch).tobytes() == policy().act(batch).tobytes()
+
+
 def test_path_cone_kernel() -> None:
     lidar = np.stack([SIDE_OBSTACLE.astype(float)] * 2)
     goal = np.ones(2, dtype=np.complex128)
@@ -338,6 +358,8 @@ def test_unknown_reading_is_refused_with_a_suggestion() -> None:
         ("path_half_angle", True, r"path_half_angle must be"),
         ("path_half_width", 0, r"path_half_width must be a finite number > 0, got 0"),
         ("path_half_width", float("inf"), r"path_half_width must be"),
+        ("partition_range", 0, r"partition_range must be a finite number > 0, got 0"),
+        ("partition_range", True, r"partition_range must be"),
         ("passageway_bounds", "obstacle", r"passageway_bounds must be one of .*'obstacles'"),
         ("unification_gate", "areas", r"unification_gate must be one of .*did you mean 'area'"),
         ("navigation", "hybrd", r"navigation must be one of .*did you mean 'hybrid'"),

@@ -38,6 +38,8 @@ class ControllerChoices:
             degrees, in (0, 180].
         path_half_width: half-width of the strip of ``partition_trigger="corridor"``, in
             units of d_u, > 0.
+        partition_range: only obstacles nearer than partition_range·d_u trigger partition
+            (passageways are still measured over the whole SB), > 0; None: SB.
         free_fraction: a lidar ray is free when its range >= free_fraction·SB, in (0, 1].
         passageway_bounds: what may close a passageway: "obstacle_or_edge" (an obstacle,
             or the SB edge: the default) or "obstacles" (an obstacle on both sides; a
@@ -67,6 +69,7 @@ class ControllerChoices:
     partition_trigger: str = "forward"
     path_half_angle: float = 15.0
     path_half_width: float = 1.0
+    partition_range: float | None = None
     free_fraction: float = 1.0
     passageway_bounds: str = "obstacle_or_edge"
     du_tolerance: float = 0.3
@@ -99,6 +102,8 @@ class ControllerChoices:
         )
         put("path_half_angle", as_float("path_half_angle", self.path_half_angle, gt=0, le=180))
         put("path_half_width", as_float("path_half_width", self.path_half_width, gt=0))
+        if self.partition_range is not None:
+            put("partition_range", as_float("partition_range", self.partition_range, gt=0))
         put("free_fraction", as_float("free_fraction", self.free_fraction, gt=0, le=1))
         put(
             "passageway_bounds",

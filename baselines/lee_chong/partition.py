@@ -241,6 +241,7 @@ def find_passageways(
     trigger_half_angle: float | None = None,
     bounds: str = "obstacle_or_edge",
     trigger_half_width: float | None = None,
+    trigger_range: float | None = None,
 ) -> Passageways:
     """Passageways from the lidar ring (paper §4.2, Fig. 5), vectorised over robots.
 
@@ -263,7 +264,9 @@ def find_passageways(
     partition (``obstacle_ahead``) when a blocked ray lies within it of G; a narrow cone
     reads "an obstacle in its path". ``trigger_half_width`` (a length; None: no limit)
     narrows the trigger further to hit points within that distance of the line through
-    p_i along G: the strip the robot would sweep. ``bounds="obstacles"``: a robot whose
+    p_i along G: the strip the robot would sweep. ``trigger_range`` (a length; None: SB)
+    counts only obstacles nearer than that for the trigger; passageways are still measured
+    over the whole SB. ``bounds="obstacles"``: a robot whose
     forward field holds a run closed by obstacles on both sides ("bounded") considers only
     those; one without any keeps the runs closed by the SB edge too (the default rule
     above).
@@ -276,8 +279,9 @@ def find_passageways(
     ray, _ = _ray_tables(n_rays)
     cos_forward = math.cos(forward_half_angle) - 1e-9
     cos_trigger = cos_forward if trigger_half_angle is None else math.cos(trigger_half_angle) - 1e-9
+    near = sb if trigger_range is None else min(trigger_range, sb)
     obstacle_ahead = _obstacle_ahead(
-        lidar < sb - eps, goal, ray, cos_trigger, lidar, trigger_half_width
+        lidar < near - eps, goal, ray, cos_trigger, lidar, trigger_half_width
     )
 
     # Robots that see no obstacle ahead keep G; the rest is computed for the others only.

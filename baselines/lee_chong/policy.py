@@ -116,6 +116,9 @@ class LeeChongPolicy:
                 if choices.partition_trigger == "corridor"
                 else None
             ),
+            trigger_range=(
+                None if choices.partition_range is None else choices.partition_range * params.d_u
+            ),
         )
         obstacle_ahead = passageways.obstacle_ahead
         # The area direction: f_max for robots that see an obstacle ahead, else G (Fig. 2).
