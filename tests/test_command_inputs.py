@@ -97,6 +97,9 @@ BAD_REPRODUCE = [
     (["--max-cycles", "50"], "--max-cycles 50"),  # shorter than the 10 s the claims need
     (["--out", "afile"], "--out afile: exists and is not a folder"),
     (["--out", "afile/docs"], "--out afile/docs"),
+    (["--readings", "hybird"], "--readings: unknown reading 'hybird' (did you mean 'hybrid'?)"),
+    (["--readings", "hybrid", "hybrid"], "--readings: hybrid given twice"),
+    (["--jobs", "0"], "--jobs"),
 ]
 BAD_SWEEP = [
     (["--seeds", "-1"], "--seeds"),

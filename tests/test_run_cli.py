@@ -230,7 +230,7 @@ def test_reproduce_follows_the_same_rule_and_records_its_regeneration_command(
     plan = R.plan_reproduce(parse([]))
     assert plan.out == Path("runs") / "reproduce" and plan.seeds == (0, 1, 2)
     assert plan.steps == 1000 and plan.command == "swarm-env reproduce"
-    assert len(plan.jobs) == 8 * 3
+    assert len(plan.jobs) == len(R.READINGS) * len(R.experiments(1000, 3000)) * 3
     docs = tmp_path / "docs"
     docs.mkdir()
     (docs / "environment.md").write_text("")

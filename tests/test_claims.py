@@ -1,0 +1,192 @@
+"""The claims × readings matrix of ``swarm-env reproduce``: the claim and measure functions
+of ``baselines.claims`` on hand-made episode records with known answers, the rule that
+ranks the readings, the plan of the command, and that ``--jobs`` changes no result."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from baselines import READINGS
+from baselines import claims as C
+from baselines import reproduce as R
+from swarm_env.episode import EpisodeRecord
+
+
+def record(
+    counts: Sequence[int],
+    *,
+    every: int = 10,
+    n: int = 10,
+    hist: Sequence[Sequence[int]] | None = None,
+    close: Sequence[int] | None = None,
+) -> EpisodeRecord:
+    """A record of ``len(counts)`` states ``every`` steps apart (dt = 0.1 s)."""
+    rec = EpisodeRecord("fig7", n, 3.5, 0, 0.1)
+    m = len(counts)
+    rec.t = [every * i for i in range(m)]
+    rec.n_components = list(counts)
+    rec.neighbor_histogram = [list(h) for h in hist] if hist else [[n, 0, 0, 0, 0, 0, 0]] * m
+    rec.close_pairs = list(close) if close is not None else [0] * m
+    return rec
+
+
+def test_histogram_drift_is_the_largest_move_of_a_bin_over_the_window() -> None:
+    hist = [[10, 0, 0, 0, 0, 0, 0], [4, 6, 0, 0, 0, 0, 0], [4, 5, 1, 0, 0, 0, 0]]
+    rec = record([1, 1, 1], hist=hist)
+    assert C.histogram_drift(rec, 0.0) == pytest.approx(0.6)  # bin 0: 10 -> 4 of 10 robots
+    assert C.histogram_drift(rec, 1.0) == pytest.approx(0.1)  # from t = 1 s: bins 1 and 2 move 1
+    assert C.histogram_drift(rec, 2.0) == 0.0
+
+
+def test_fluctuation_reads_only_after_the_lattice_time() -> None:
+    # 10 s at 1 record per second: the wild first 10 s are not read.
+    hist = [[0, 10, 0, 0, 0, 0, 0] if i % 2 else [10, 0, 0, 0, 0, 0, 0] for i in range(10)]
+    hist += [[5, 5, 0, 0, 0, 0, 0]] * 5
+    rec = record([1] * 15, hist=hist)
+    assert C.fluctuation(rec) == 0.0
+    assert C.fluctuation(rec, after_s=0.0) > 0.1
+
+
+def test_close_pair_steps_sum_after_ten_seconds() -> None:
+    rec = record([1] * 13, close=[5] * 10 + [1, 2, 3])
+    assert C.close_pair_steps(rec) == 6
+    assert C.close_pair_steps(rec, after_s=0.0) == 56
+
+
+def test_at_time_takes_the_first_record_at_or_after() -> None:
+    rec = record([1, 2, 3, 4])  # t = 0, 1, 2, 3 s
+    assert C.at_time(rec, rec.n_components, 1.0) == 2
+    assert C.at_time(rec, rec.n_components, 1.5) == 3
+    assert C.at_time(rec, rec.n_components, 99.0) == 4
+
+
+# Records 1 s apart: a count is accepted by the hysteresis (10 steps) at its second record.
+SPLIT = [1] * 12 + [3] * 5 + [1] * 20  # split at 12 s, one swarm again at 17 s
+BLIP = [1] * 12 + [2] + [1] * 20  # one record of two swarms: link flicker
+
+
+def test_swarm_counts_are_read_through_the_hysteresis() -> None:
+    split, blip = record(SPLIT), record(BLIP)
+    assert C.max_swarms_after(split) == 3 and C.max_swarms_after(blip) == 1
+    assert C.max_swarms_after(record([3] * 5 + [1] * 20)) == 1  # before 10 s: not read
+    assert C.final_swarms(record([1] * 20 + [2])) == 1  # a last-record split has not lasted
+
+
+def test_remerge_and_unified_since_times() -> None:
+    # Accepted one record late: 3 swarms from 13 s, one swarm again from 18 s.
+    assert C.remerge_time(record(SPLIT)) == 18.0
+    assert C.unified_since(record(SPLIT)) == 18.0
+    assert C.remerge_time(record(BLIP)) is None and C.unified_since(record(BLIP)) is None
+    never = [1] * 12 + [2] * 20
+    assert C.remerge_time(record(never)) is None and C.unified_since(record(never)) is None
+
+
+def fig7(rec: EpisodeRecord) -> dict[str, list[EpisodeRecord]]:
+    return {"fig7-n100": [rec]}
+
+
+def test_claim_steady_holds_only_for_a_still_histogram_after_reuniting() -> None:
+    n = len(SPLIT)
+    still = [[4, 6, 0, 0, 0, 0, 0]] * n
+    assert C.claim_steady(fig7(record(SPLIT, hist=still))).holds
+    moving = [[4, 6, 0, 0, 0, 0, 0]] * 30 + [[0, 10, 0, 0, 0, 0, 0]] * (n - 30)
+    row = C.claim_steady(fig7(record(SPLIT, hist=moving)))
+    assert not row.holds and row.values == "from 18 s: 0.40"
+    late = C.claim_steady(fig7(record([1] * 12 + [3] * 20 + [1] * 5)))
+    assert not late.holds and late.values == "re-united at 33 s"  # < 10 s before the end
+    assert C.claim_steady(fig7(record(BLIP))).values == "not re-united"
+
+
+def test_claim_six_wants_a_tenth_with_six_at_10_s_and_fewer_at_40_s() -> None:
+    def hist(six_at_10: int, six_at_40: int) -> list[list[int]]:
+        rows = [[10, 0, 0, 0, 0, 0, 0]] * 50
+        rows[10] = [10 - six_at_10, 0, 0, 0, 0, 0, six_at_10]
+        rows[40] = [10 - six_at_40, 0, 0, 0, 0, 0, six_at_40]
+        return rows
+
+    assert C.claim_six(fig7(record([1] * 50, hist=hist(3, 1)))).holds
+    assert not C.claim_six(fig7(record([1] * 50, hist=hist(3, 3)))).holds  # no decrease
+    assert not C.claim_six(fig7(record([1] * 50, hist=hist(0, 0)))).holds  # no lattice
+    assert C.claim_six(fig7(record([1] * 50, hist=hist(3, 1)))).values == "3 → 1"
+
+
+def row(key: str, holds: bool) -> C.Row:
+    return C.Row(key, "", "", holds)
+
+
+def test_rank_readings_most_claims_then_fewest_close_pairs_then_the_former_default() -> None:
+    rows = {
+        "a": [row("x", True), row("y", False)],
+        "b": [row("x", True), row("y", True)],
+        "c": [row("x", False), row("y", True)],
+        "d": [row("x", True), row("y", False)],
+    }
+    close = {"a": 10, "b": 500, "c": 0, "d": 10}
+    order = [s.reading for s in C.rank_readings(rows, close, previous_default="d")]
+    # b holds two claims; a, c, d one each: c has fewest close pairs, a and d tie, d was the
+    # default.
+    assert order == ["b", "c", "d", "a"]
+    first = C.rank_readings(rows, close, "d")[0]
+    assert (first.claims_held, first.close_pairs, first.was_default) == (2, 500, False)
+
+
+def test_failing_everywhere_lists_the_claims_no_reading_holds() -> None:
+    rows = {
+        "a": [row("x", True), row("y", False), row("z", False)],
+        "b": [row("x", False), row("y", False), row("z", True)],
+    }
+    assert R.failing_everywhere(rows) == ["y"]
+    text = "\n".join(R._report_failures(rows))
+    assert "**y**" in text and "**x**" not in text and "**z**" not in text
+
+
+def test_every_claim_has_its_sentence_and_a_reason_is_only_given_for_known_claims() -> None:
+    assert len(C.CLAIMS) == len(C.PAPER_CLAIMS)
+    assert set(R.FAIL_REASONS) <= set(C.PAPER_CLAIMS)
+
+
+def parse(argv: list[str]) -> Any:
+    return R.plan_reproduce(R.reproduce_parser().parse_args(argv))
+
+
+def test_the_plan_runs_every_reading_the_default_first(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    plan = parse([])
+    assert plan.readings[0] == "default" and set(plan.readings) == set(READINGS)
+    n_experiments = len(R.experiments(1000, 3000))
+    assert len(plan.jobs) == len(READINGS) * n_experiments * 3
+    assert {j.env_kwargs["max_cycles"] for j in plan.jobs if j.name == "fig9-n100"} == {3000}
+    assert {j.env_kwargs["max_cycles"] for j in plan.jobs if j.name != "fig9-n100"} == {1000}
+    framed = [j for j in plan.jobs if j.frames]
+    assert {j.reading for j in framed} == {"default"} and {j.seed for j in framed} == {0}
+    assert {j.name for j in framed} == set(R.WITH_FRAMES)
+    some = parse(["--readings", "hybrid", "--jobs", "2"])
+    assert some.readings == ("default", "hybrid") and some.n_jobs == 2
+    assert some.command == "swarm-env reproduce --readings hybrid --jobs 2"
+    quick = parse(["--quick"])
+    assert quick.readings == ("default",) and quick.fig9_steps == quick.steps == 300
+    assert not any(tmp_path.iterdir())  # planning creates nothing
+
+
+def test_jobs_change_no_result() -> None:
+    """Two processes give the same records as one, in the same order."""
+    jobs = [
+        R.Job(reading, "open-n6", {"scenario": "open", "n_robots": 6, "max_cycles": 15}, s, False)
+        for reading in ("default", "hybrid")
+        for s in (0, 1)
+    ]
+    one, _ = R.run_jobs(jobs, 1, progress=False)
+    two, _ = R.run_jobs(jobs, 2, progress=False)
+    assert list(one) == list(two) == ["default", "hybrid"]
+    for reading in one:
+        a = [r.summary() for r in one[reading]["open-n6"]]
+        b = [r.summary() for r in two[reading]["open-n6"]]
+        assert a == b and len(a) == 2
+    # The readings differ (the test would pass trivially if the reading were ignored).
+    assert one["default"]["open-n6"][0].goal_progress != one["hybrid"]["open-n6"][0].goal_progress
