@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm_env.episode import EpisodeRecord
+from swarm_env.metrics import SPLIT_HOLD_STEPS
 from swarm_env.render import save_figure
 
 
@@ -95,3 +96,9 @@ def plot_series(
     if len(records) > 1 or labels or smoothed is not None:
         ax.legend(fontsize=8)
     return save_figure(fig, path)
+
+
+def smoothed_swarms_label(dt: float) -> str:
+    """The legend of the smoothed swarm count: its hold rule (``metrics.debounced_counts``)."""
+    hold = SPLIT_HOLD_STEPS
+    return f"smoothed: a change counts once it lasts {hold} steps ({hold * dt:g} s)"

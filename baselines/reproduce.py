@@ -56,7 +56,7 @@ from baselines.claims import (
 )
 from baselines.commands import env_params
 from baselines.lee_chong import DEFAULT_READING, READINGS, LeeChongPolicy
-from baselines.plots import plot_neighbor_counts, plot_series
+from baselines.plots import plot_neighbor_counts, plot_series, smoothed_swarms_label
 from swarm_env.checks import did_you_mean
 from swarm_env.clitools import (
     CommandError,
@@ -392,6 +392,11 @@ def write_figures(
     n_labels = ["N = 80", "N = 100", "N = 120"]
     by_sb = [first[n] for n in SB_NAMES]
     swarms = ("n_components", "number of swarms")
+    # Raw counts thin, the counts through the hysteresis bold (the ones the claims read).
+    smoothed = {
+        "smoothed": "n_components_smoothed",
+        "smoothed_label": smoothed_swarms_label(first["fig7-n100"].dt),
+    }
     figures["fig8"] = plot_neighbor_counts(
         by_n,
         figdir / "fig8_neighbors_n80_100_120.png",
@@ -399,7 +404,12 @@ def write_figures(
         labels=n_labels,
     )
     figures["fig7-swarms"] = plot_series(
-        by_n, *swarms, figdir / "fig7_swarms.png", "Fig. 7: number of swarms over time", n_labels
+        by_n,
+        *swarms,
+        figdir / "fig7_swarms.png",
+        "Fig. 7: number of swarms over time",
+        n_labels,
+        **smoothed,
     )
     figures["fig9"] = plot_neighbor_counts(
         [first["fig9-n100"]],
@@ -412,6 +422,7 @@ def write_figures(
         figdir / "fig9_swarms.png",
         "Fig. 9: number of swarms over time",
         labels=["N = 100"],
+        **smoothed,
     )
     figures["fig11"] = plot_neighbor_counts(
         by_sb,
@@ -425,6 +436,7 @@ def write_figures(
         figdir / "fig10_swarms_by_sb.png",
         "Fig. 10: number of swarms by SB",
         SB_LABELS,
+        **smoothed,
     )
     return figures
 

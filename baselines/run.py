@@ -31,7 +31,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from baselines.commands import check_video_backend, env_params
-from baselines.plots import plot_neighbor_counts, plot_series
+from baselines.plots import plot_neighbor_counts, plot_series, smoothed_swarms_label
 from swarm_env.clitools import (
     CommandError,
     Parser,
@@ -43,7 +43,6 @@ from swarm_env.clitools import (
     positive_int,
 )
 from swarm_env.episode import EpisodeRecord, Policy, PolicyFactory, run_episode, write_json
-from swarm_env.metrics import SPLIT_HOLD_STEPS
 from swarm_env.params import ACTIVATIONS, FRAMES
 from swarm_env.scenarios import SCENARIOS
 
@@ -240,12 +239,6 @@ def write_run(plan: RunPlan, result: RunResult) -> list[Path]:
     }
     written.append(write_json(out / "metrics.json", doc))
     return written
-
-
-def smoothed_swarms_label(dt: float) -> str:
-    """The legend of the smoothed swarm count: its hold rule (``metrics.debounced_counts``)."""
-    hold = SPLIT_HOLD_STEPS
-    return f"smoothed: a change counts once it lasts {hold} steps ({hold * dt:g} s)"
 
 
 def run_title(rec: EpisodeRecord, policy: str | None = None) -> str:
