@@ -77,7 +77,8 @@ def run_parser() -> argparse.ArgumentParser:
         "--policy",
         default=RULES,
         metavar="SPEC",
-        help="rules (default), random, zero, or model:PATH for a saved SB3 model: its .zip or a "
+        help="rules (default), rules:READING (a named reading of baselines.READINGS, e.g. "
+        "rules:hybrid), random, zero, or model:PATH for a saved SB3 model: its .zip or a "
         "training run folder holding model.zip (needs the train extra)",
     )
     p.add_argument("--scenario", default="fig7", choices=sorted(SCENARIOS))

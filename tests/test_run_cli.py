@@ -113,6 +113,22 @@ def test_a_comparator_gets_the_same_files_in_a_folder_named_after_it(
         assert doc["series"]["goal_progress"] == [0.0] * len(doc["series"]["t"])
 
 
+def test_rules_under_a_reading_run_that_reading(tmp_path: Path) -> None:
+    """``--policy rules:hybrid`` acts as ``LeeChongPolicy(env, reading="hybrid")``, in a folder
+    of its own name; the reading matters (its episode differs from the default's)."""
+    from baselines import LeeChongPolicy
+
+    env_kwargs = {"scenario": "open", "n_robots": 6, "max_cycles": 10}
+    argv = ["run", "--scenario", "open", *TINY, "--out"]
+    assert main([*argv, str(tmp_path / "h"), "--policy", "rules:hybrid"]) == 0
+    assert main([*argv, str(tmp_path / "d"), "--policy", "rules"]) == 0
+    hybrid = json.loads((tmp_path / "h" / "metrics.json").read_text())["summary"]
+    default = json.loads((tmp_path / "d" / "metrics.json").read_text())["summary"]
+    rec, _ = run_episode(env_kwargs, 0, lambda env: LeeChongPolicy(env, reading="hybrid"))
+    assert hybrid == to_jsonable(rec.summary())
+    assert hybrid["final_goal_progress"] != default["final_goal_progress"]
+
+
 def test_policy_name_names_the_run_a_model_comes_from(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -123,6 +139,7 @@ def test_policy_name_names_the_run_a_model_comes_from(
         file.write_bytes(b"")
     (tmp_path / "loose.zip").write_bytes(b"")
     assert [policy_name(p) for p in ("rules", "random", "zero")] == ["rules", "random", "zero"]
+    assert policy_name("rules:hybrid") == "rules-hybrid"
     assert policy_name(f"model:{run}") == "model-my_run"
     assert policy_name(f"model:{run}/model.zip") == "model-my_run"
     assert policy_name(str(run / "model.zip")) == "model-my_run"
@@ -142,6 +159,8 @@ def test_a_bad_policy_is_one_line_before_any_work(
     (tmp_path / "empty_run").mkdir()
     cases = [
         ("rulez", "unknown policy 'rulez'"),
+        ("rules:hybird", "unknown reading 'hybird' (did you mean 'hybrid'?)"),
+        ("rules:", "unknown reading ''"),
         ("model:nowhere", "model file 'nowhere' does not exist"),
         ("nowhere.zip", "model file 'nowhere.zip' does not exist"),
         ("model:empty_run", "empty_run/model.zip' does not exist"),

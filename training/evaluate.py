@@ -194,7 +194,8 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="+",
         default=["rules", "random", "zero"],
         metavar="POLICY",
-        help="default: rules random zero; e.g. attn=model:runs/a_s0 attn=model:runs/a_s1 rules",
+        help="default: rules random zero; e.g. attn=model:runs/a_s0 attn=model:runs/a_s1 rules "
+        "rules:hybrid (the rules under a named reading of baselines.READINGS)",
     )
     p.add_argument(
         "--scenarios",

@@ -258,8 +258,9 @@ def episode_metrics(rec: EpisodeRecord) -> dict[str, float]:
     Final values are those of the last recorded state; time-means average the recorded
     states after the reset (t >= 1; the start state is the same for every policy, so it is
     left out), skipping states where the metric is undefined (NaN). The rest comes from
-    ``EpisodeRecord.summary`` (split/merge events, lasting and raw, min pair distance over the episode, time
-    to 90% arrival: the first recorded time with ``arrival_fraction >= 0.9``, NaN if never).
+    ``EpisodeRecord.summary`` (split/merge events, lasting and raw, min pair distance over
+    the episode, time to 90% arrival: the first recorded time with
+    ``arrival_fraction >= 0.9``, NaN if never).
     """
     s = rec.summary()
     time_to = s["time_to_90pct_arrival_s"]

@@ -1,6 +1,7 @@
 """Policies named on the command line, and the guard that names a policy when it breaks.
 
-A policy spec is a built-in name (``BUILTIN_POLICIES``), ``model:PATH`` or a path ending in
+A policy spec is a built-in name (``BUILTIN_POLICIES``), ``rules:READING`` (the rule
+controller under a named reading of ``baselines.READINGS``), ``model:PATH`` or a path ending in
 ``.zip`` (a saved Stable-Baselines3 model; ``PATH`` may be a run folder holding
 ``model.zip``). ``policy_from_spec`` turns it into a policy factory, ``factory(env) ->
 policy``, the contract of ``swarm_env.episode.PolicyFactory``; every fault of a spec (an
@@ -13,6 +14,7 @@ short name fit for a folder (``swarm-env run`` names its output after it).
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import re
@@ -25,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from baselines.simple import RandomPolicy, ZeroPolicy
+from swarm_env.checks import did_you_mean
 from swarm_env.episode import Policy, PolicyFactory
 from swarm_env.params import FlockingParams
 from training.run_folder import (
@@ -43,6 +46,7 @@ BUILTIN_POLICIES: dict[str, str] = {
     "zero": "every robot stays put (action (0, 0))",
 }
 MODEL_PREFIX = "model:"
+RULES_PREFIX = "rules:"
 # A run folder's states (``status.json``) that leave no model.zip, as a message says them.
 UNFINISHED = {
     "interrupted": "was interrupted at {t} timesteps",
@@ -271,26 +275,45 @@ def observation_mismatch(trained_env: Mapping[str, Any], params: FlockingParams)
     return ", ".join(parts)
 
 
+def reading_policy(reading: str) -> PolicyFactory:
+    """The factory of the rule controller under ``reading`` (a key of ``baselines.READINGS``);
+    ``ValueError`` naming the readings for an unknown one."""
+    from baselines import READINGS, LeeChongPolicy
+
+    if reading not in READINGS:
+        raise ValueError(
+            f"unknown reading {reading!r}{did_you_mean(reading, READINGS)} in "
+            f"'{RULES_PREFIX}{reading}'; the readings are {', '.join(READINGS)}"
+        )
+    return functools.partial(LeeChongPolicy, reading=reading)
+
+
 def policy_from_spec(spec: str) -> PolicyFactory:
-    """The factory of a policy named on the command line: a built-in name, ``model:PATH``
-    or a path ending in ``.zip``. Unknown names raise ``ValueError``, missing model files
-    ``FileNotFoundError``."""
+    """The factory of a policy named on the command line: a built-in name,
+    ``rules:READING``, ``model:PATH`` or a path ending in ``.zip``. Unknown names raise
+    ``ValueError``, missing model files ``FileNotFoundError``."""
     if spec in BUILTIN_POLICIES:
         return builtin_policy(spec)
+    if spec.startswith(RULES_PREFIX):
+        return reading_policy(spec[len(RULES_PREFIX) :])
     if spec.startswith(MODEL_PREFIX) or spec.endswith(".zip"):
         return model_policy(spec)
     raise ValueError(
         f"unknown policy {spec!r}; use one of {sorted(BUILTIN_POLICIES)}, "
-        f"'{MODEL_PREFIX}PATH' or a path ending in .zip"
+        f"'{RULES_PREFIX}READING', '{MODEL_PREFIX}PATH' or a path ending in .zip"
     )
 
 
 def policy_name(spec: str) -> str:
-    """A short name of a policy spec, fit for a folder name: a built-in's own name, or
-    ``model-RUN`` for a run's ``model.zip`` (``model-RUN-model_<T>_steps`` for one of its
-    checkpoints, ``model-STEM`` for any other zip). Raises as ``resolve_model_path``."""
+    """A short name of a policy spec, fit for a folder name: a built-in's own name,
+    ``rules-READING`` for ``rules:READING``, or ``model-RUN`` for a run's ``model.zip``
+    (``model-RUN-model_<T>_steps`` for one of its checkpoints, ``model-STEM`` for any other
+    zip). Raises as ``resolve_model_path``."""
     if spec in BUILTIN_POLICIES:
         return spec
+    if spec.startswith(RULES_PREFIX):
+        reading_policy(spec[len(RULES_PREFIX) :])  # refuses an unknown reading
+        return f"rules-{spec[len(RULES_PREFIX) :]}"
     path = resolve_model_path(spec).resolve()
     if path.name == MODEL_FILE:
         name = path.parent.name
