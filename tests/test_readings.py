@@ -202,6 +202,27 @@ def test_partition_range_at_sb_is_the_default(batches: dict[str, np.ndarray]) ->
         assert policy(partition_range=SB).act(batch).tobytes() == policy().act(batch).tobytes()
 
 
+# A near narrow gap (rays 0..2, between hits at 0.8 d_u: 45° wide) and a far wide one
+# (rays 5..6, between hits at 3 d_u: 34° wide); the rest of the forward field is blocked.
+TWO_GAPS = {**{k: 3.0 for k in range(-8, 0)}, -1: 0.8, 3: 0.8, 4: 3.0, 7: 3.0, 8: 3.0}
+
+
+def test_favourite_by_width() -> None:
+    lidar = lidar_with(TWO_GAPS).astype(float)[None]
+    goal = np.ones(1, dtype=np.complex128)
+    by_f = find_passageways(lidar, goal, SB, math.pi / 2, 1.0)
+    by_w = find_passageways(lidar, goal, SB, math.pi / 2, 1.0, favourite_by="width")
+    assert np.array_equal(by_f.width, by_w.width) and len(by_f.width) == 2
+    assert by_f.magnitude[by_f.favourite[0]] == by_f.magnitude.max()
+    assert by_w.width[by_w.favourite[0]] == by_w.width.max()
+    assert math.degrees(np.angle(by_f.direction[0])) == pytest.approx(11.25, abs=1e-6)
+    assert math.degrees(np.angle(by_w.direction[0])) == pytest.approx(61.875, abs=1e-6)
+    row = obs_row([(-1.0, 0.0)], lidar_with(TWO_GAPS))[None]
+    assert not np.allclose(policy().act(row), policy(favourite_by="width").act(row))
+    with pytest.raises(ValueError, match="favourite_by must be"):
+        find_passageways(lidar, goal, SB, math.pi / 2, 1.0, favourite_by="w")
+
+
 def test_path_cone_kernel() -> None:
     lidar = np.stack([SIDE_OBSTACLE.astype(float)] * 2)
     goal = np.ones(2, dtype=np.complex128)
@@ -360,6 +381,7 @@ def test_unknown_reading_is_refused_with_a_suggestion() -> None:
         ("path_half_width", float("inf"), r"path_half_width must be"),
         ("partition_range", 0, r"partition_range must be a finite number > 0, got 0"),
         ("partition_range", True, r"partition_range must be"),
+        ("favourite_by", "widths", r"favourite_by must be one of .*did you mean 'width'"),
         ("passageway_bounds", "obstacle", r"passageway_bounds must be one of .*'obstacles'"),
         ("unification_gate", "areas", r"unification_gate must be one of .*did you mean 'area'"),
         ("navigation", "hybrd", r"navigation must be one of .*did you mean 'hybrid'"),

@@ -12,6 +12,7 @@ ISOLATED_MODES = ("goal", "stay")
 UNIFICATION_GATES = ("other_swarm", "area")
 PARTITION_TRIGGERS = ("forward", "path", "corridor")
 PASSAGEWAY_BOUNDS = ("obstacle_or_edge", "obstacles")
+FAVOURITE_KEYS = ("magnitude", "width")
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,8 @@ class ControllerChoices:
         passageway_bounds: what may close a passageway: "obstacle_or_edge" (an obstacle,
             or the SB edge: the default) or "obstacles" (an obstacle on both sides; a
             robot that sees no such gap ahead falls back to the default rule).
+        favourite_by: which passageway is the favourite: "magnitude" (largest |f_j| =
+            w_j/d_j, eq. 8: the default) or "width" (largest w_j, §5).
         du_tolerance: a robot is "at d_u" (D_u of unification) when |dist − d_u| <=
             du_tolerance·d_u, in (0, 0.5).
         step_tolerance: slack on unification's 60° steps, degrees, in [0, 30).
@@ -72,6 +75,7 @@ class ControllerChoices:
     partition_range: float | None = None
     free_fraction: float = 1.0
     passageway_bounds: str = "obstacle_or_edge"
+    favourite_by: str = "magnitude"
     du_tolerance: float = 0.3
     step_tolerance: float = 15.0
     link_factor: float = 0.5 * (1.0 + math.sqrt(3.0))
@@ -109,6 +113,7 @@ class ControllerChoices:
             "passageway_bounds",
             as_choice("passageway_bounds", self.passageway_bounds, PASSAGEWAY_BOUNDS),
         )
+        put("favourite_by", as_choice("favourite_by", self.favourite_by, FAVOURITE_KEYS))
         put("du_tolerance", as_float("du_tolerance", self.du_tolerance, gt=0, lt=0.5))
         put("step_tolerance", as_float("step_tolerance", self.step_tolerance, ge=0, lt=30))
         put("link_factor", as_float("link_factor", self.link_factor, gt=0))

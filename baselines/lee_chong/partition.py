@@ -242,6 +242,7 @@ def find_passageways(
     bounds: str = "obstacle_or_edge",
     trigger_half_width: float | None = None,
     trigger_range: float | None = None,
+    favourite_by: str = "magnitude",
 ) -> Passageways:
     """Passageways from the lidar ring (paper §4.2, Fig. 5), vectorised over robots.
 
@@ -266,13 +267,16 @@ def find_passageways(
     narrows the trigger further to hit points within that distance of the line through
     p_i along G: the strip the robot would sweep. ``trigger_range`` (a length; None: SB)
     counts only obstacles nearer than that for the trigger; passageways are still measured
-    over the whole SB. ``bounds="obstacles"``: a robot whose
-    forward field holds a run closed by obstacles on both sides ("bounded") considers only
-    those; one without any keeps the runs closed by the SB edge too (the default rule
-    above).
+    over the whole SB. ``favourite_by="width"`` picks the favourite of largest w_j instead
+    of largest |f_j| (§5: "their favorite passageway |f_j|max with the largest width").
+    ``bounds="obstacles"``: a robot whose forward field holds a run closed by obstacles on
+    both sides ("bounded") considers only those; one without any keeps the runs closed by
+    the SB edge too (the default rule above).
     """
     if bounds not in ("obstacle_or_edge", "obstacles"):
         raise ValueError(f"bounds must be 'obstacle_or_edge' or 'obstacles', got {bounds!r}")
+    if favourite_by not in ("magnitude", "width"):
+        raise ValueError(f"favourite_by must be 'magnitude' or 'width', got {favourite_by!r}")
     n_rays = lidar.shape[1]
     sb = sensing_radius
     eps = 1e-6 * sb
@@ -299,7 +303,8 @@ def find_passageways(
     )
     distance = np.abs(center)
     magnitude = width / np.maximum(distance, eps)
-    found, favourite = _favourites(owner, rank, magnitude, center, n_ahead, n_rays)
+    key = magnitude if favourite_by == "magnitude" else width
+    found, favourite = _favourites(owner, rank, key, center, n_ahead, n_rays)
     # Where nothing is found: the most open forward ray (ties: the one closest to G).
     open_key = np.where(forward, ranges + 1e-6 * ray_directions.real, -np.inf)
     heading = ray_directions[np.arange(n_ahead), open_key.argmax(axis=1)]

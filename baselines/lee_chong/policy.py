@@ -119,6 +119,7 @@ class LeeChongPolicy:
             trigger_range=(
                 None if choices.partition_range is None else choices.partition_range * params.d_u
             ),
+            favourite_by=choices.favourite_by,
         )
         obstacle_ahead = passageways.obstacle_ahead
         # The area direction: f_max for robots that see an obstacle ahead, else G (Fig. 2).

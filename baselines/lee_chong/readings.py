@@ -29,7 +29,9 @@ READINGS: Mapping[str, ControllerChoices] = MappingProxyType(
         "literal_au": ControllerChoices(unification_gate="area"),
         # §5 "The rest of the robots just follow their neighbors" and §4.2 "|f|max forces
         # r_i move": only p_v users are driven in maintenance, every robot in partition.
-        "hybrid": ControllerChoices(navigation="hybrid"),
+        # A(G) of 60°: with 95° the robots of a lattice row see each other abreast, nobody
+        # uses p_v, and the swarm does not move (docs/controller.md, "Named readings").
+        "hybrid": ControllerChoices(navigation="hybrid", area_half_angle=60.0),
         # §4.2 "detects an obstacle in its path": partition fires for a blocked ray near G.
         "path_trigger": ControllerChoices(partition_trigger="path"),
         # §4.2 Fig. 5(a): a passageway s_j of width w_j between obstacles.
