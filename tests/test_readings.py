@@ -355,6 +355,19 @@ def test_literal_au_follows_its_own_swarm(name: str) -> None:
     assert complex(*gated_target[0]) == pytest.approx(other[0] + 0.7 * PARAMS.max_step, abs=1e-6)
 
 
+def test_unification_trigger_always_acts_inside_one_swarm() -> None:
+    edge = obs_row(OWN)  # one swarm only: r_i on its upper edge, a robot of it in A(U)
+    ring = [(math.cos(a), math.sin(a)) for a in np.radians(np.arange(0, 360, 60))]
+    interior = obs_row(ring)  # six neighbours at d_u: the chain is closed all round
+    batch = np.stack([edge, interior])
+    assert policy().targets(batch)[1].tolist() == [MAINTENANCE, MAINTENANCE]
+    always = policy(unification_trigger="always")
+    target, codes = always.targets(batch)
+    assert codes.tolist() == [UNIFICATION, MAINTENANCE]
+    own = phi_interaction(np.array([1.5 + SQ3 / 2 * 1j]), np.array([1 + 0j]), 0.0, 1.0, 1.0)
+    assert complex(*target[0]) == pytest.approx(own[0] + 0.7 * PARAMS.max_step, abs=1e-6)
+
+
 # ---- refusals and overrides ---------------------------------------------------------------
 def test_unknown_reading_is_refused_with_a_suggestion() -> None:
     with pytest.raises(
@@ -382,6 +395,7 @@ def test_unknown_reading_is_refused_with_a_suggestion() -> None:
         ("partition_range", 0, r"partition_range must be a finite number > 0, got 0"),
         ("partition_range", True, r"partition_range must be"),
         ("favourite_by", "widths", r"favourite_by must be one of .*did you mean 'width'"),
+        ("unification_trigger", "alway", r"unification_trigger must be one of .*'always'"),
         ("passageway_bounds", "obstacle", r"passageway_bounds must be one of .*'obstacles'"),
         ("unification_gate", "areas", r"unification_gate must be one of .*did you mean 'area'"),
         ("navigation", "hybrd", r"navigation must be one of .*did you mean 'hybrid'"),

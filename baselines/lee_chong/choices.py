@@ -10,6 +10,7 @@ from swarm_env.checks import as_choice, as_float, as_int
 NAVIGATION_READINGS = ("literal", "leader_drift", "drift", "hybrid")
 ISOLATED_MODES = ("goal", "stay")
 UNIFICATION_GATES = ("other_swarm", "area")
+UNIFICATION_TRIGGERS = ("other_swarm", "always")
 PARTITION_TRIGGERS = ("forward", "path", "corridor")
 PASSAGEWAY_BOUNDS = ("obstacle_or_edge", "obstacles")
 FAVOURITE_KEYS = ("magnitude", "width")
@@ -57,6 +58,10 @@ class ControllerChoices:
         unification_gate: which robots of A(U) may be unification's s1: "other_swarm" (only
             the robots of the other swarm that made the robot unify: the default) or
             "area" (any robot in A(U), as the paper's text reads).
+        unification_trigger: who tries unification: "other_swarm" (a robot that sees
+            another swarm and no obstacle: Fig. 2, the default) or "always" (every robot
+            that sees no obstacle; the rule applies where it has a free side and a robot
+            in A(U), whose s1 may then be any robot of A(U)).
         isolated: what a robot that sees nobody does: "goal" (move toward p_v at full speed,
             i.e. along G or f_max) or "stay".
         navigation: how the swarm advances toward the goal: "literal" (p_ti only: measured,
@@ -81,6 +86,7 @@ class ControllerChoices:
     link_factor: float = 0.5 * (1.0 + math.sqrt(3.0))
     min_other_swarm: int = 3
     unification_gate: str = "other_swarm"
+    unification_trigger: str = "other_swarm"
     isolated: str = "goal"
     navigation: str = "drift"
     drift: float = 0.7
@@ -122,6 +128,10 @@ class ControllerChoices:
         put(
             "unification_gate",
             as_choice("unification_gate", self.unification_gate, UNIFICATION_GATES),
+        )
+        put(
+            "unification_trigger",
+            as_choice("unification_trigger", self.unification_trigger, UNIFICATION_TRIGGERS),
         )
         put("isolated", as_choice("isolated", self.isolated, ISOLATED_MODES))
         put("navigation", as_choice("navigation", self.navigation, NAVIGATION_READINGS))

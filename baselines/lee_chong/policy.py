@@ -43,8 +43,8 @@ class LeeChongPolicy:
     ``env.unwrapped.params`` (or ``params=``). ``reading`` names the base choices, an entry
     of ``READINGS`` (``"default"``: ``ControllerChoices()``); keyword ``choices`` are fields
     of ``ControllerChoices`` that override single fields of it (validated: a bad value, an
-    unknown field or an unknown reading raises ``ValueError`` naming it). ``reading`` and
-    ``choices`` keep what was asked for; ``choices`` is the ``ControllerChoices`` in force.
+    unknown field or an unknown reading raises ``ValueError`` naming it). ``policy.reading``
+    is the reading's name, ``policy.choices`` the ``ControllerChoices`` in force.
 
     ``act(batch)`` maps (N, obs_dim) observations to (N, 2) float32 actions in each robot's
     frame: (p_ti − p_i)/max_step, norm capped at 1. ``__call__`` does the same on the
@@ -182,7 +182,10 @@ class LeeChongPolicy:
         unification rule applies (§4.3), and their targets in the goal frame."""
         params, choices = self.params, self.choices
         rows = candidates.nonzero()[0]
-        if len(rows):
+        other: BoolArray | None = None
+        if choices.unification_trigger == "always":
+            pass  # every candidate tries unification; s1 may be any robot of A(U)
+        elif len(rows):
             seen, other = other_swarm_slots(
                 neighbors[rows],
                 visible[rows],
