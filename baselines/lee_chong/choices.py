@@ -10,8 +10,10 @@ from swarm_env.checks import as_choice, as_float, as_int
 NAVIGATION_READINGS = ("literal", "leader_drift", "drift", "hybrid")
 ISOLATED_MODES = ("goal", "stay")
 UNIFICATION_GATES = ("other_swarm", "area")
+UNIFICATION_TRIGGERS = ("other_swarm", "always")
 PARTITION_TRIGGERS = ("forward", "path", "corridor")
 PASSAGEWAY_BOUNDS = ("obstacle_or_edge", "obstacles")
+FAVOURITE_KEYS = ("magnitude", "width")
 
 
 @dataclass(frozen=True)
@@ -44,6 +46,8 @@ class ControllerChoices:
         passageway_bounds: what may close a passageway: "obstacle_or_edge" (an obstacle,
             or the SB edge: the default) or "obstacles" (an obstacle on both sides; a
             robot that sees no such gap ahead falls back to the default rule).
+        favourite_by: which passageway is the favourite: "magnitude" (largest |f_j| =
+            w_j/d_j, eq. 8: the default) or "width" (largest w_j, §5).
         du_tolerance: a robot is "at d_u" (D_u of unification) when |dist − d_u| <=
             du_tolerance·d_u, in (0, 0.5).
         step_tolerance: slack on unification's 60° steps, degrees, in [0, 30).
@@ -54,6 +58,10 @@ class ControllerChoices:
         unification_gate: which robots of A(U) may be unification's s1: "other_swarm" (only
             the robots of the other swarm that made the robot unify: the default) or
             "area" (any robot in A(U), as the paper's text reads).
+        unification_trigger: who tries unification: "other_swarm" (a robot that sees
+            another swarm and no obstacle: Fig. 2, the default) or "always" (every robot
+            that sees no obstacle; the rule applies where it has a free side and a robot
+            in A(U), whose s1 may then be any robot of A(U)).
         isolated: what a robot that sees nobody does: "goal" (move toward p_v at full speed,
             i.e. along G or f_max) or "stay".
         navigation: how the swarm advances toward the goal: "literal" (p_ti only: measured,
@@ -72,11 +80,13 @@ class ControllerChoices:
     partition_range: float | None = None
     free_fraction: float = 1.0
     passageway_bounds: str = "obstacle_or_edge"
+    favourite_by: str = "magnitude"
     du_tolerance: float = 0.3
     step_tolerance: float = 15.0
     link_factor: float = 0.5 * (1.0 + math.sqrt(3.0))
     min_other_swarm: int = 3
     unification_gate: str = "other_swarm"
+    unification_trigger: str = "other_swarm"
     isolated: str = "goal"
     navigation: str = "drift"
     drift: float = 0.7
@@ -109,6 +119,7 @@ class ControllerChoices:
             "passageway_bounds",
             as_choice("passageway_bounds", self.passageway_bounds, PASSAGEWAY_BOUNDS),
         )
+        put("favourite_by", as_choice("favourite_by", self.favourite_by, FAVOURITE_KEYS))
         put("du_tolerance", as_float("du_tolerance", self.du_tolerance, gt=0, lt=0.5))
         put("step_tolerance", as_float("step_tolerance", self.step_tolerance, ge=0, lt=30))
         put("link_factor", as_float("link_factor", self.link_factor, gt=0))
@@ -117,6 +128,10 @@ class ControllerChoices:
         put(
             "unification_gate",
             as_choice("unification_gate", self.unification_gate, UNIFICATION_GATES),
+        )
+        put(
+            "unification_trigger",
+            as_choice("unification_trigger", self.unification_trigger, UNIFICATION_TRIGGERS),
         )
         put("isolated", as_choice("isolated", self.isolated, ISOLATED_MODES))
         put("navigation", as_choice("navigation", self.navigation, NAVIGATION_READINGS))
