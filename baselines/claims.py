@@ -353,8 +353,7 @@ def _per_seed(records: Records, name: str, fn: Callable[[EpisodeRecord], Any]) -
 
 
 def _hexatic(rec: EpisodeRecord) -> float:
-    value = float(rec.hexatic_order[-1])
-    return value if math.isfinite(value) else math.nan
+    return float(rec.hexatic_order[-1])  # NaN if no robot has 3 neighbours within 1.2 d_u
 
 
 MEASURES: tuple[tuple[str, str, str, Callable[[EpisodeRecord], Any]], ...] = (

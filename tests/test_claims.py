@@ -4,6 +4,7 @@ ranks the readings, the plan of the command, and that ``--jobs`` changes no resu
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,9 @@ def record(
     """A record of ``len(counts)`` states ``every`` steps apart (dt = 0.1 s)."""
     rec = EpisodeRecord("fig7", n, 3.5, 0, 0.1)
     m = len(counts)
+    for f in dataclasses.fields(rec):  # every series filled, so summary() works
+        if isinstance(getattr(rec, f.name), list):
+            setattr(rec, f.name, [0] * m)
     rec.t = [every * i for i in range(m)]
     rec.n_components = list(counts)
     rec.neighbor_histogram = [list(h) for h in hist] if hist else [[n, 0, 0, 0, 0, 0, 0]] * m
@@ -190,3 +194,35 @@ def test_jobs_change_no_result() -> None:
         assert a == b and len(a) == 2
     # The readings differ (the test would pass trivially if the reading were ignored).
     assert one["default"]["open-n6"][0].goal_progress != one["hybrid"]["open-n6"][0].goal_progress
+
+
+def test_reader_measures_read_the_right_experiment_and_time() -> None:
+    def rec(counts: list[int], six: list[int], hexatic: float, aspect: float) -> EpisodeRecord:
+        r = record(counts, close=[1] * len(counts))  # 1 close pair at every record
+        r.six_neighbors = six
+        r.hexatic_order = [0.0] * (len(counts) - 1) + [hexatic]
+        r.largest_swarm_aspect_ratio = [1.0] * (len(counts) - 1) + [aspect]
+        return r
+
+    ones = [1] * 20
+    records = {
+        "open-n100": [rec(ones, [0] * 10 + [7] + [2] * 9, 0.9, 1.2)],
+        "fig7-n100": [rec(ones, [0] * 20, 0.8, 4.5)],
+        "fig9-n100": [rec(SPLIT, [0] * len(SPLIT), 0.7, 2.0)],
+        "sb100": [rec([1] * 12 + [2] * 8, [0] * 20, 0.5, 1.0)],
+        "sb3.5": [rec(ones, [0] * 20, 0.5, 1.0)],
+    }
+    got = {m.key: m.values for m in C.reader_measures(records)}
+    assert got["open_six_10s"] == (7,) and got["open_six_end"] == (2,)
+    assert got["open_hexatic"] == (0.9,) and got["open_aspect"] == (1.2,)
+    assert got["fig7_hexatic"] == (0.8,) and got["fig7_aspect"] == (4.5,)
+    assert got["fig9_remerge"] == (18.0,) and got["fig9_final"] == (1,)
+    assert got["sb100_final"] == (2,) and got["sb3.5_final"] == (1,)
+    # Records at 10 s and later: 10 in four experiments, 27 in fig9.
+    assert got["close_pairs"] == (4 * 10 + len(SPLIT) - 10,)
+    texts = {m.key: m.text() for m in C.reader_measures(records)}
+    assert texts["fig9_remerge"] == "18.00"
+    assert texts["fig7_splits"] == "0/0 (0/0)"  # debounced (raw)
+    never = C.reader_measures({**records, "fig9-n100": [rec(BLIP, [0] * len(BLIP), 0.7, 2.0)]})
+    assert {m.key: m.text() for m in never}["fig9_remerge"] == "never"
+    assert C.total_close_pairs(records) == got["close_pairs"][0]
