@@ -23,7 +23,6 @@ link flicker of one or two steps is not read as a split.
 from __future__ import annotations
 
 import itertools
-import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
