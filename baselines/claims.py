@@ -97,6 +97,12 @@ class Row:
     what: str
     values: str
     holds: bool
+    why: str = ""
+    """Which condition failed, from the values (made empty when the claim holds)."""
+
+    def __post_init__(self) -> None:
+        if self.holds:
+            object.__setattr__(self, "why", "")
 
 
 # ---- series helpers ------------------------------------------------------------------------
@@ -190,78 +196,99 @@ def claim_lattice(records: Records) -> Row:
         "gain in mean neighbours at d_u from t = 0 to t = 10 s "
         "(fig7, N = 100; holds if > 1 for every seed)"
     )
-    return Row("lattice", what, _text(gain), min(gain) > 1.0)
+    worst = int(np.argmin(gain))
+    why = f"the gain is {gain[worst]:.2f} in seed {recs[worst].seed}"
+    return Row("lattice", what, _text(gain), min(gain) > 1.0, why)
 
 
 def claim_six(records: Records) -> Row:
     recs = records["fig7-n100"]
+    what = (
+        "robots with exactly 6 neighbours at d_u at t = 10 s → 40 s (fig7, N = 100; holds if "
+        "at 10 s at least a tenth of the robots have 6 and fewer do at 40 s)"
+    )
+    if any(times(r)[-1] < SIX_UNTIL_S - 1e-9 for r in recs):
+        short = f"episodes end before {SIX_UNTIL_S:g} s"
+        return Row("six", what, short, False, short)
     pairs = [
-        (
-            int(at_time(r, r.neighbor_histogram, LATTICE_S)[6]),
-            int(at_time(r, r.neighbor_histogram, SIX_UNTIL_S)[6]),
-        )
+        (int(at_time(r, r.six_neighbors, LATTICE_S)), int(at_time(r, r.six_neighbors, SIX_UNTIL_S)))
         for r in recs
     ]
-    what = (
-        "robots with 6 neighbours at d_u at t = 10 s → 40 s (fig7, N = 100; holds if at "
-        "10 s at least a tenth of the robots have 6 and fewer do at 40 s)"
+    few = [f"{a} in seed {r.seed}" for (a, _), r in zip(pairs, recs) if a < 0.1 * r.n_robots]
+    flat = [f"{a} → {b} in seed {r.seed}" for (a, b), r in zip(pairs, recs) if b >= a]
+    why = "; ".join(
+        ([f"fewer than a tenth have 6 at 10 s ({', '.join(few)})"] if few else [])
+        + ([f"no fall by 40 s ({', '.join(flat)})"] if flat else [])
     )
-    holds = all(a >= 0.1 * r.n_robots and b < a for (a, b), r in zip(pairs, recs))
-    return Row("six", what, _text([f"{a} → {b}" for a, b in pairs]), holds)
+    return Row("six", what, _text([f"{a} → {b}" for a, b in pairs]), not why, why)
 
 
 def claim_split(records: Records) -> Row:
     split = [max_swarms_after(r) for r in records["fig7-n100"]]
     what = "largest number of swarms after t = 10 s (fig7, N = 100; holds if ≥ 2)"
-    return Row("split", what, _text(split), min(split) >= 2)
+    why = f"at most {min(split)} swarm(s) after 10 s in some seed"
+    return Row("split", what, _text(split), min(split) >= 2, why)
 
 
 def claim_merge(records: Records) -> Row:
     final = [final_swarms(r) for r in records["fig7-n100"]]
     what = "number of swarms at the end (fig7, N = 100; holds if 1)"
-    return Row("merge", what, _text(final), max(final) == 1)
+    why = f"ends as {max(final)} swarms in some seed"
+    return Row("merge", what, _text(final), max(final) == 1, why)
 
 
 def claim_steady(records: Records) -> Row:
     recs = records["fig7-n100"]
-    texts, holds = [], True
+    texts, failed = [], []
     for r in recs:
         since = unified_since(r)
         end = float(times(r)[-1])
         if since is None or end - since < STEADY_MIN_S:
-            texts.append("not re-united" if since is None else f"re-united at {since:.0f} s")
-            holds = False
+            if since is not None:
+                texts.append(f"re-united at {since:.0f} s")
+            elif final_swarms(r) != 1:
+                texts.append(f"ends as {final_swarms(r)} swarms")
+            else:
+                texts.append("no split after 10 s")
+            failed.append(f"seed {r.seed}: {texts[-1]}")
             continue
         drift = histogram_drift(r, since + 1.0)
         texts.append(f"from {since:.0f} s: {drift:.2f}")
-        holds = holds and drift <= STEADY_SHARE
+        if drift > STEADY_SHARE:
+            failed.append(f"seed {r.seed}: a bin moves by {drift:.2f} of N")
     what = (
         "after the swarm is one again (fig7, N = 100): the largest move of any bin of the "
         "neighbour histogram, as a share of N, from 1 s after the last split ends (holds if "
         f"it re-unites at least {STEADY_MIN_S:g} s before the end and the move is ≤ "
         f"{STEADY_SHARE:g})"
     )
-    return Row("steady", what, "; ".join(texts), holds)
+    return Row("steady", what, "; ".join(texts), not failed, "; ".join(failed))
 
 
 def claim_pass(records: Records) -> Row:
     recs = records["fig7-n100"]
     arrived = [r.arrival_fraction[-1] for r in recs]
-    inside = sum(r.inside_obstacle for r in recs)
+    inside = [r.inside_obstacle for r in recs]
     what = (
-        "fraction of robots past the goal line at the end (holds if ≥ 0.9 "
-        f"and no robot ever inside an obstacle; robot-steps inside: {inside})"
+        "fraction of robots past the goal line at the end, and robot-steps inside an "
+        "obstacle (holds if ≥ 0.9 and no robot ever inside an obstacle)"
     )
-    return Row("pass", what, _text(arrived), min(arrived) >= 0.9 and inside == 0)
+    text = ", ".join(f"{a:.3g} (inside {k})" for a, k in zip(arrived, inside))
+    why = "; ".join(
+        ([f"only {min(arrived):.2f} arrive in some seed"] if min(arrived) < 0.9 else [])
+        + ([f"{sum(inside)} robot-steps inside an obstacle"] if sum(inside) else [])
+    )
+    return Row("pass", what, text, not why, why)
 
 
 def claim_scale(records: Records) -> Row:
-    texts, ok = [], True
+    texts, failed = [], []
     for n in (80, 100, 120):
         recs = records[f"fig7-n{n}"]
         arr = [r.arrival_fraction[-1] for r in recs]
         final = [final_swarms(r) for r in recs]
-        ok = ok and min(arr) >= 0.9 and max(final) == 1
+        if min(arr) < 0.9 or max(final) != 1:
+            failed.append(f"N={n}: worst arrival {min(arr):.2f}, most final swarms {max(final)}")
         texts.append(
             f"N={n}: arrived {_mean(arr):.2f}, final swarms {_mean(final):.1f}, final mean "
             f"neighbours {_mean([r.mean_neighbors_at_du[-1] for r in recs]):.2f}"
@@ -270,7 +297,7 @@ def claim_scale(records: Records) -> Row:
         "fig7 with 80 / 100 / 120 robots, means over seeds (holds if every "
         "run arrives (≥ 0.9) as one swarm)"
     )
-    return Row("scale", what, "; ".join(texts), ok)
+    return Row("scale", what, "; ".join(texts), not failed, "; ".join(failed))
 
 
 def claim_fig9(records: Records) -> Row:
@@ -283,20 +310,28 @@ def claim_fig9(records: Records) -> Row:
         "fig9: largest number of swarms after 10 s, swarms and arrival at "
         "the end (holds if it splits (≥ 2) and ≥ 0.9 arrive)"
     )
-    holds = all(max_swarms_after(r) >= 2 and r.arrival_fraction[-1] >= 0.9 for r in recs)
-    return Row("fig9", what, "; ".join(traded), holds)
+    failed = [
+        f"seed {r.seed}: "
+        + ("no split" if max_swarms_after(r) < 2 else "arrival")
+        + f" (max {max_swarms_after(r)}, arrived {r.arrival_fraction[-1]:.2f})"
+        for r in recs
+        if max_swarms_after(r) < 2 or r.arrival_fraction[-1] < 0.9
+    ]
+    return Row("fig9", what, "; ".join(traded), not failed, "; ".join(failed))
 
 
 def claim_sb_small(records: Records) -> Row:
     small = [max_swarms_after(r) for r in records["sb2"]]
     what = "SB = 2: largest number of swarms after t = 10 s (holds if ≥ 3)"
-    return Row("sb_small", what, _text(small), min(small) >= 3)
+    why = f"at most {min(small)} swarm(s) after 10 s in some seed"
+    return Row("sb_small", what, _text(small), min(small) >= 3, why)
 
 
 def claim_sb_large(records: Records) -> Row:
     large = [max_swarms_after(r) for r in records["sb100"]]
     what = "SB = 100: largest number of swarms after t = 10 s (holds if 1)"
-    return Row("sb_large", what, _text(large), max(large) == 1)
+    why = f"up to {max(large)} swarms after 10 s"
+    return Row("sb_large", what, _text(large), max(large) == 1, why)
 
 
 def claim_fluctuation(records: Records) -> Row:
@@ -306,8 +341,13 @@ def claim_fluctuation(records: Records) -> Row:
         "mean over k and seeds) for SB = 2 / 3.5 / 6 / 100 (holds if it falls "
         "with SB)"
     )
-    falls = all(a > b for a, b in itertools.pairwise(fl))
-    return Row("fluctuation", what, _text(fl, "{:.4f}"), falls)
+    rises = [
+        f"{SB_NAMES[i]} → {SB_NAMES[i + 1]}"
+        for i, (a, b) in enumerate(itertools.pairwise(fl))
+        if not a > b
+    ]
+    why = f"it does not fall from {', '.join(rises)}"
+    return Row("fluctuation", what, _text(fl, "{:.4f}"), not rises, why)
 
 
 CLAIMS: tuple[Callable[[Records], Row], ...] = (
@@ -388,7 +428,18 @@ MEASURES: tuple[tuple[str, str, str, Callable[[EpisodeRecord], Any]], ...] = (
         "fig7-n100",
         lambda r: "{splits}/{merges} ({raw_splits}/{raw_merges})".format(**r.summary()),
     ),
-    ("fig9_remerge", "fig9: time to re-merge into one swarm (s)", "fig9-n100", remerge_time),
+    (
+        "fig9_remerge",
+        "fig9: first return to one swarm after a split after 10 s (s)",
+        "fig9-n100",
+        remerge_time,
+    ),
+    (
+        "fig9_unified",
+        "fig9: one swarm for good from (s)",
+        "fig9-n100",
+        unified_since,
+    ),
     ("fig9_final", "fig9: swarms at the end", "fig9-n100", final_swarms),
     ("sb100_final", "SB = 100: swarms at the end", "sb100", final_swarms),
     ("sb3.5_final", "SB = 3.5: swarms at the end", "sb3.5", final_swarms),

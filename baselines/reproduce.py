@@ -12,7 +12,7 @@ and ``reproduction.json``, every episode's summary by reading). The report holds
 - per claim, the values per seed under every reading;
 - the measures a reader checks (hexatic order, robots with six neighbours, the swarm's
   aspect ratio, the time to re-merge in fig9, close pairs), per reading and seed;
-- for each claim that fails under every reading, a short reason;
+- for each claim that fails under every reading, the condition that failed under each;
 - the figures of the default reading.
 
 The fig9 episodes last ``FIG9_STEPS`` (3,000) steps, or ``--max-cycles`` if longer, so that
@@ -96,31 +96,6 @@ FIGURE_FILES = (
 FRAME_EVERY = 10  # a frame per second of the episodes that get panels and videos
 WITH_FRAMES = ("fig7-n100", "fig9-n100", "sb2", "sb100")
 SB_LABELS = ("SB = 2 d_u", "SB = 3.5 d_u", "SB = 6 d_u", "SB = 100 d_u")
-
-# Why a claim fails under every reading, when it does: the mechanism, as measured in
-# docs/reproduction_notes.md. Printed only for a claim that no reading holds.
-FAIL_REASONS = {
-    "six": (
-        "the square starting patch relaxes into triangles locally but is never rebuilt into "
-        "a hexagonal lattice: the sector rule keeps two neighbours per robot, and nothing "
-        "pulls a robot toward a sixth one"
-    ),
-    "steady": (
-        "robots keep exchanging neighbours at the edge of the swarm after it re-unites, "
-        "or the swarm does not re-unite early enough to be judged"
-    ),
-    "sb_large": (
-        "with SB = 100 every robot sees the obstacles from the start and turns toward its own "
-        "favourite passageway, so the swarm parts before it reaches them"
-    ),
-    "fluctuation": (
-        "a larger SB makes more robots partition at once, so neighbour counts change more, not less"
-    ),
-    "merge": (
-        "the groups leave the obstacles on parallel tracks farther apart than SB, and the "
-        "common drift moves them at the same speed, so none can see the other to rejoin"
-    ),
-}
 
 
 # ---- the plan ------------------------------------------------------------------------------
@@ -477,7 +452,7 @@ def claim_tables(rows: dict[str, list[Row]], order: Sequence[str]) -> list[str]:
             "",
             f"{PAPER_CLAIMS[first.key]}. Measured: {first.what}.",
             "",
-            "| reading | values (per seed) | holds? |",
+            "| reading | values (per seed unless the text says otherwise) | holds? |",
             "|---|---|---|",
         ]
         lines += [f"| `{r}` | {rows[r][i].values} | {_cell(rows[r][i].holds)} |" for r in order]
@@ -559,18 +534,20 @@ def _report_matrix(
 
 
 def _report_failures(rows: dict[str, list[Row]]) -> list[str]:
+    """For each claim that no reading run here holds: under each reading, the condition that
+    failed (``Row.why``, read from the values)."""
     failing = failing_everywhere(rows)
     if not failing:
-        return ["Every claim holds under at least one reading.", ""]
-    lines = ["## Claims that fail under every reading", ""]
+        return ["Every claim holds under at least one reading run here.", ""]
+    index = {row.key: i for i, row in enumerate(next(iter(rows.values())))}
+    lines = ["## Claims that fail under every reading run here", ""]
     for key in failing:
-        reason = FAIL_REASONS.get(key, "no mechanism written down yet: see the values above")
-        lines.append(f"- **{key}**: {reason}.")
+        lines.append(f"- **{key}**:")
+        lines += [f"  - `{reading}`: {rs[index[key]].why}" for reading, rs in rows.items()]
     lines += [
         "",
-        "These reasons are written by hand from the runs "
-        "([reproduction_notes.md](reproduction_notes.md)); the values above are the "
-        "command's.",
+        "What makes them fail, as far as the runs show it, is in "
+        "[reproduction_notes.md](reproduction_notes.md) (written by hand from these runs).",
         "",
     ]
     return lines
@@ -631,9 +608,6 @@ def reproduction_markdown(
         *measures_table(records, order),
         "",
         *_report_failures(rows),
-        "Why the claims fail, and what else the runs show: "
-        "[reproduction_notes.md](reproduction_notes.md) (written by hand from these runs).",
-        "",
         *_report_figures(plan, figures),
     ]
     return "\n".join(lines)

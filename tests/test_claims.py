@@ -102,24 +102,31 @@ def test_claim_steady_holds_only_for_a_still_histogram_after_reuniting() -> None
     assert not row.holds and row.values == "from 18 s: 0.40"
     late = C.claim_steady(fig7(record([1] * 12 + [3] * 20 + [1] * 5)))
     assert not late.holds and late.values == "re-united at 33 s"  # < 10 s before the end
-    assert C.claim_steady(fig7(record(BLIP))).values == "not re-united"
+    assert C.claim_steady(fig7(record(BLIP))).values == "no split after 10 s"
+    ends_split = C.claim_steady(fig7(record([1] * 12 + [2] * 30)))
+    assert ends_split.values == "ends as 2 swarms" and ends_split.why == "seed 0: ends as 2 swarms"
+    assert "moves by 0.40" in row.why
 
 
 def test_claim_six_wants_a_tenth_with_six_at_10_s_and_fewer_at_40_s() -> None:
-    def hist(six_at_10: int, six_at_40: int) -> list[list[int]]:
-        rows = [[10, 0, 0, 0, 0, 0, 0]] * 50
-        rows[10] = [10 - six_at_10, 0, 0, 0, 0, 0, six_at_10]
-        rows[40] = [10 - six_at_40, 0, 0, 0, 0, 0, six_at_40]
-        return rows
+    def six(at_10: int, at_40: int, steps: int = 50) -> EpisodeRecord:
+        rec = record([1] * steps)
+        rec.six_neighbors = [0] * steps
+        rec.six_neighbors[10], rec.six_neighbors[min(40, steps - 1)] = at_10, at_40
+        return rec
 
-    assert C.claim_six(fig7(record([1] * 50, hist=hist(3, 1)))).holds
-    assert not C.claim_six(fig7(record([1] * 50, hist=hist(3, 3)))).holds  # no decrease
-    assert not C.claim_six(fig7(record([1] * 50, hist=hist(0, 0)))).holds  # no lattice
-    assert C.claim_six(fig7(record([1] * 50, hist=hist(3, 1)))).values == "3 → 1"
+    assert C.claim_six(fig7(six(3, 1))).holds
+    assert C.claim_six(fig7(six(3, 1))).values == "3 → 1"
+    flat = C.claim_six(fig7(six(3, 3)))
+    assert not flat.holds and flat.why == "no fall by 40 s (3 → 3 in seed 0)"
+    none = C.claim_six(fig7(six(0, 0)))
+    assert not none.holds and none.why.startswith("fewer than a tenth have 6 at 10 s (0 in seed 0)")
+    short = C.claim_six(fig7(six(3, 1, steps=30)))  # the records end at 29 s
+    assert not short.holds and short.values == "episodes end before 40 s"
 
 
 def row(key: str, holds: bool) -> C.Row:
-    return C.Row(key, "", "", holds)
+    return C.Row(key, "", "", holds, f"{key} failed")
 
 
 def test_rank_readings_most_claims_then_fewest_close_pairs_then_the_former_default() -> None:
@@ -146,11 +153,12 @@ def test_failing_everywhere_lists_the_claims_no_reading_holds() -> None:
     assert R.failing_everywhere(rows) == ["y"]
     text = "\n".join(R._report_failures(rows))
     assert "**y**" in text and "**x**" not in text and "**z**" not in text
+    assert "`a`: y failed" in text and "`b`: y failed" in text
+    assert C.Row("x", "", "", True, "ignored").why == ""  # a claim that holds has no reason
 
 
-def test_every_claim_has_its_sentence_and_a_reason_is_only_given_for_known_claims() -> None:
+def test_every_claim_has_its_sentence() -> None:
     assert len(C.CLAIMS) == len(C.PAPER_CLAIMS)
-    assert set(R.FAIL_REASONS) <= set(C.PAPER_CLAIMS)
 
 
 def parse(argv: list[str]) -> Any:
@@ -226,3 +234,39 @@ def test_reader_measures_read_the_right_experiment_and_time() -> None:
     never = C.reader_measures({**records, "fig9-n100": [rec(BLIP, [0] * len(BLIP), 0.7, 2.0)]})
     assert {m.key: m.text() for m in never}["fig9_remerge"] == "never"
     assert C.total_close_pairs(records) == got["close_pairs"][0]
+
+
+def synthetic(inside: int) -> dict[str, list[EpisodeRecord]]:
+    """Every experiment of the matrix as one seed of ``SPLIT`` (3 swarms from 13 s, one again
+    from 18 s), every robot arrived, ``inside`` robot-steps inside an obstacle in each."""
+    out = {}
+    for name, _ in R.experiments(1000, 3000):
+        rec = record(SPLIT)
+        rec.arrival_fraction = [0.0] * (len(SPLIT) - 1) + [1.0]
+        rec.inside_obstacle = inside
+        out[name] = [rec]
+    return out
+
+
+def test_claims_on_a_known_episode_and_the_tables_show_each_readings_own_values() -> None:
+    rows = {"clean": C.claim_rows(synthetic(0)), "inside": C.claim_rows(synthetic(7))}
+    by_key = {name: {r.key: r for r in rs} for name, rs in rows.items()}
+    clean = by_key["clean"]
+    assert clean["split"].holds and clean["merge"].holds and clean["sb_small"].holds
+    assert clean["pass"].holds and clean["scale"].holds and clean["fig9"].holds
+    assert not clean["sb_large"].holds and clean["sb_large"].why == "up to 3 swarms after 10 s"
+    fl = clean["fluctuation"]  # the same (still) histogram at every SB: no fall
+    assert not fl.holds and fl.why == (
+        "it does not fall from sb2 → sb3.5, sb3.5 → sb6, sb6 → sb100"
+    )
+    inside = by_key["inside"]["pass"]
+    assert not inside.holds and inside.why == "7 robot-steps inside an obstacle"
+    # Each reading's row of the per-claim table shows its own values.
+    text = "\n".join(R.claim_tables(rows, ["clean", "inside"]))
+    assert "| `clean` | 1 (inside 0) | **yes** |" in text
+    assert "| `inside` | 1 (inside 7) | no |" in text
+    standings = C.rank_readings(rows, {"clean": 0, "inside": 0}, "inside")
+    assert [s.reading for s in standings] == ["clean", "inside"]  # more claims held
+    matrix = R.matrix_table(rows, standings)
+    assert matrix.splitlines()[0] == "| claim | `clean` | `inside` |"
+    assert "| pass | **yes** | no |" in matrix

@@ -77,6 +77,7 @@ from training.policy_specs import (
     BUILTIN_POLICIES,
     MODEL_PREFIX,
     OBSERVATION_KEYS,
+    RULES_PREFIX,
     CheckedPolicy,
     PolicyError,
     SB3Policy,
@@ -180,6 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=(
             "policies: "
             + "; ".join(f"{k}: {v}" for k, v in BUILTIN_POLICIES.items())
+            + f"; {RULES_PREFIX}READING: the rules under a named reading of baselines.READINGS"
             + f"; {MODEL_PREFIX}PATH or PATH.zip: a saved SB3 model (or a run folder with "
             "model.zip); NAME=POLICY: the same, named NAME in tables and plots; one NAME for "
             "several models: the training seeds of one method. Exit status: 0 ok; 1 a policy "

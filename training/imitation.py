@@ -23,8 +23,10 @@ per-robot critic explains about a tenth of the return's variance, so most of eac
 noise). ``TeacherRegulariser`` holds it near the teacher: after each PPO update it fits the
 actor, by the same least squares, to the teacher's actions on the observations of the
 rollout just used, for ``bc_epochs`` epochs. The labels are the teacher's on the states the
-current policy visits, as in DAgger's later rounds, so PPO is free to move where the
-teacher's action costs reward and is pulled back where it does not.
+current policy visits, as in DAgger's later rounds. The fit pulls on every visited state
+alike; PPO's updates push the actor away from the teacher only where the reward pays for
+it, so the actor settles where the two balance. The teacher is the rule controller under
+its default reading (``baselines.DEFAULT_READING``), as in DAgger.
 """
 
 from __future__ import annotations
@@ -223,7 +225,9 @@ class TeacherRegulariser(BaseCallback):
     start of the next rollout, after ``train()``. A rollout that starts before ``after``
     timesteps is left out: its update is the critic's alone (``FreezeActor`` with the same
     bound frees the actor at the first rollout start at or past it). The last epoch's loss
-    is logged as ``pretrain/regulariser_loss``.
+    is logged as ``pretrain/regulariser_loss``. With ``policy = "attention"`` the features
+    extractor is shared by the actor and the critic, so the fit moves the critic's inputs
+    too. Each fit starts a fresh Adam (``fit_actor``), as each DAgger round does.
     """
 
     def __init__(
@@ -257,6 +261,10 @@ class TeacherRegulariser(BaseCallback):
         if self.pending is None:
             return
         obs, self.pending = self.pending, None
+        # The buffer must have been given new arrays since (SB3's reset does so): fitting
+        # the current rollout's arrays would fit states PPO has not trained on yet.
+        assert isinstance(self.model, PPO)
+        assert obs.base is not self.model.rollout_buffer.observations
         policy = self.model.policy
         assert isinstance(policy, ActorCriticPolicy)
         loss = fit_actor(
