@@ -161,29 +161,44 @@ def patch_gap(pos: np.ndarray) -> float:
     return float(np.linalg.norm(pos[:19, None] - pos[None, 19:], axis=-1).min())
 
 
-def test_two_swarms_side_by_side_unify_into_one() -> None:
+def test_gated_unification_unifies_two_swarms_side_by_side() -> None:
     # Facing edges 1.6 d_u apart: not linked, but within SB of each other. The robots facing
-    # the gap see another swarm and unify; the patches join and stay one swarm.
+    # the gap see another swarm and unify; with s1 from the other swarm ("gated") the
+    # patches join and stay one swarm.
     start = two_patches(2.8, 0.0)
     env = make_env(scenario="open", n_robots=38)
     params = inner(env).params
     assert metrics.n_components(start, params.link_distance) == 2
-    _, trace, counts = run(env, 300, positions=start, every=100)
+    policy = LeeChongPolicy(env, reading="gated")
+    _, trace, counts = run(env, 300, positions=start, policy=policy, every=100)
     assert counts[:, UNIFICATION].sum() > 0
     for pos in trace:
         assert metrics.n_components(pos, params.link_distance) == 1
     assert patch_gap(trace[-1]) < 1.1  # joined at about d_u
 
 
-def test_unification_closes_the_gap_between_parallel_swarms() -> None:
+def test_the_default_ungated_unification_leaves_two_patches_apart() -> None:
+    # The known weakness of A(U) read as written, the default since the claims x readings
+    # matrix (docs/controller.md §8): own-swarm robots in A(U) pull the facing robots along
+    # their own patch, and the two stay two swarms about 1.5 d_u apart.
+    start = two_patches(2.8, 0.0)
+    env = make_env(scenario="open", n_robots=38)
+    params = inner(env).params
+    _, trace, counts = run(env, 300, positions=start, every=100)
+    assert counts[:, UNIFICATION].sum() > 0
+    assert metrics.n_components(trace[-1], params.link_distance) == 2
+    assert patch_gap(trace[-1]) > 1.4
+
+
+def test_gated_unification_closes_the_gap_between_parallel_swarms() -> None:
     # Edges 2.5 d_u apart, travelling side by side. Without unification nothing draws them
-    # together; with it the facing robots close the gap to about the link distance
-    # (docs/controller.md: it stops there, where they stop seeing "another swarm").
+    # together; with the gated rule the facing robots close the gap to about the link
+    # distance (docs/controller.md: it stops there, where they stop seeing "another swarm").
     start = two_patches(3.25, 0.0)
     gaps = {}
     for min_other in (3, 99):  # 99: unification never runs
         env = make_env(scenario="open", n_robots=38)
-        pol = LeeChongPolicy(env, min_other_swarm=min_other)
+        pol = LeeChongPolicy(env, reading="gated", min_other_swarm=min_other)
         _, trace, _ = run(env, 200, positions=start, policy=pol, every=200)
         gaps[min_other] = patch_gap(trace[-1])
     assert gaps[99] > 2.3

@@ -100,13 +100,14 @@ def test_every_reading_has_a_docs_row() -> None:
 @pytest.fixture(scope="module")
 def batches() -> dict[str, np.ndarray]:
     """fig7 and fig9 observation batches (30 robots) at the reset and after 300 steps of the
-    default reading, when robots see the obstacles."""
+    "gated" reading (the default when these batches were chosen: its states at step 300
+    exercise every reading's difference), when robots see the obstacles."""
     out: dict[str, np.ndarray] = {}
     for scenario in ("fig7", "fig9"):
         env = flocking_v0.parallel_env(scenario=scenario, n_robots=30)
         obs, _ = env.reset(seed=0)
         out[f"{scenario}@0"] = np.array(list(obs.values()))
-        driver = LeeChongPolicy(env)
+        driver = LeeChongPolicy(env, reading="gated")
         for _ in range(300):
             obs, *_ = env.step(driver(obs))
         out[f"{scenario}@300"] = np.array(list(obs.values()))
@@ -144,8 +145,11 @@ def test_readings_differ_from_default_on_the_env_batches(batches: dict[str, np.n
     """Each reading changes some action on real batches (else it would be a mere alias)."""
     batch = np.concatenate([batches["fig7@300"], batches["fig9@300"]])
     base = policy().act(batch)
+    # "gated" differs from the default in unification's s1 alone, which these batches do
+    # not exercise; test_gated_and_ungated_unification_differ shows it on a hand-made
+    # observation.
     for name in READINGS:
-        if name != "default":
+        if name not in ("default", "gated"):
             assert not np.array_equal(policy(name).act(batch), base), name
 
 
@@ -339,10 +343,12 @@ def test_au_gate_kernel() -> None:
     assert literal.triangle.p_s1[0] == pytest.approx(1.5 + SQ3 / 2 * 1j)  # its own swarm
 
 
-@pytest.mark.parametrize("name", ["literal", "literal_au"])
-def test_literal_au_follows_its_own_swarm(name: str) -> None:
+@pytest.mark.parametrize("name", ["literal", "default"])
+def test_gated_and_ungated_unification_differ(name: str) -> None:
+    """Ungated (the default, and literal) s1 is the robot's own second-shell robot; gated,
+    the other swarm's nearest."""
     batch = obs_row(OWN + OTHER)[None]
-    gated_target, gated_code = policy().targets(batch)
+    gated_target, gated_code = policy("gated").targets(batch)
     target, code = policy(name).targets(batch)
     assert gated_code.tolist() == code.tolist() == [UNIFICATION]
     assert not np.allclose(target, gated_target)
@@ -426,10 +432,8 @@ def test_overrides_change_single_fields_of_the_reading() -> None:
     assert READINGS["hybrid"].drift == 0.7  # the table is not changed
     assert policy("path_trigger", path_half_angle=30).choices.path_half_angle == 30.0
     # An override back to the default value gives the default reading's choices.
-    assert (
-        policy("literal", navigation="drift", unification_gate="other_swarm").choices
-        == (READINGS["default"])
-    )
+    assert policy("literal", navigation="drift").choices == READINGS["default"]
+    assert policy("default", unification_gate="other_swarm").choices == READINGS["gated"]
     # The drift override acts: a settled maintenance robot under "drift" moves at drift.
     settled = obs_row(TRIANGLE)[None]
     assert policy(drift=0.5).act(settled)[0] == pytest.approx([0.5, 0.0], abs=1e-6)

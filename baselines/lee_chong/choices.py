@@ -55,9 +55,11 @@ class ControllerChoices:
             another swarm, > 0.
         min_other_swarm: robots of another component needed to recognise another swarm,
             an int >= 1.
-        unification_gate: which robots of A(U) may be unification's s1: "other_swarm" (only
-            the robots of the other swarm that made the robot unify: the default) or
-            "area" (any robot in A(U), as the paper's text reads).
+        unification_gate: which robots of A(U) may be unification's s1: "area" (any robot
+            in A(U), as the paper's text reads: the default, chosen by the claims × readings
+            matrix, docs/controller.md §8) or "other_swarm" (only the robots of the other
+            swarm that made the robot unify: the default before that matrix, reading
+            "gated").
         unification_trigger: who tries unification: "other_swarm" (a robot that sees
             another swarm and no obstacle: Fig. 2, the default) or "always" (every robot
             that sees no obstacle; the rule applies where it has a free side and a robot
@@ -85,7 +87,7 @@ class ControllerChoices:
     step_tolerance: float = 15.0
     link_factor: float = 0.5 * (1.0 + math.sqrt(3.0))
     min_other_swarm: int = 3
-    unification_gate: str = "other_swarm"
+    unification_gate: str = "area"
     unification_trigger: str = "other_swarm"
     isolated: str = "goal"
     navigation: str = "drift"

@@ -20,22 +20,30 @@ DEFAULT_READING = "default"
 
 READINGS: Mapping[str, ControllerChoices] = MappingProxyType(
     {
-        # The choices as measured and settled one by one in docs/controller.md §1–§10.
+        # The choices settled one by one in docs/controller.md §1–§10, with A(U) read as
+        # the paper writes it (any robot of A(U) may be s1). Measured as "literal_au", it
+        # held the most claims of the matrix, so the rule of docs/controller.md made it the
+        # default ("How the default reading is chosen").
         "default": ControllerChoices(),
+        # The default before the matrix: s1 of unification only from the other swarm.
+        "gated": ControllerChoices(unification_gate="other_swarm"),
         # §4.1 and §4.3 word for word: the target is p_ti alone (no drift), and s1 of
         # unification is any robot of A(U).
         "literal": ControllerChoices(navigation="literal", unification_gate="area"),
-        # Only A(U) read literally; the swarm still drifts.
-        "literal_au": ControllerChoices(unification_gate="area"),
         # §5 "The rest of the robots just follow their neighbors" and §4.2 "|f|max forces
         # r_i move": only p_v users are driven in maintenance, every robot in partition.
         # A(G) of 60°: with 95° the robots of a lattice row see each other abreast, nobody
         # uses p_v, and the swarm does not move (docs/controller.md, "Named readings").
-        "hybrid": ControllerChoices(navigation="hybrid", area_half_angle=60.0),
+        # This and the next two were defined on the gated default, and are kept as measured.
+        "hybrid": ControllerChoices(
+            navigation="hybrid", area_half_angle=60.0, unification_gate="other_swarm"
+        ),
         # §4.2 "detects an obstacle in its path": partition fires for a blocked ray near G.
-        "path_trigger": ControllerChoices(partition_trigger="path"),
+        "path_trigger": ControllerChoices(partition_trigger="path", unification_gate="other_swarm"),
         # §4.2 Fig. 5(a): a passageway s_j of width w_j between obstacles.
-        "bounded_passageways": ControllerChoices(passageway_bounds="obstacles"),
+        "bounded_passageways": ControllerChoices(
+            passageway_bounds="obstacles", unification_gate="other_swarm"
+        ),
     }
 )
 """Every named reading, by name (read-only)."""
