@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines.lee_chong.readings import READINGS
 from swarm_env.checks import as_choice, as_float, as_int, check_known, fail, is_int
 from swarm_env.params import FlockingParams, check_memory
 
@@ -165,6 +166,9 @@ class PretrainConfig:
             least-squares fit to the teacher's actions on that rollout's observations
             (``training.imitation.TeacherRegulariser``); 0 (the default): none, >= 0.
         bc_learning_rate: Adam step size of that fit, > 0.
+        reading: the teacher's reading of the paper, a key of ``baselines.READINGS``
+            (default ``"default"``; the committed imitation runs used ``"gated"``, the
+            default when they were trained).
     """
 
     teacher: str = ""
@@ -177,6 +181,7 @@ class PretrainConfig:
     critic_timesteps: int = 500_000
     bc_epochs: int = 0
     bc_learning_rate: float = 3e-4
+    reading: str = "default"
 
     def __post_init__(self) -> None:
         put = object.__setattr__
@@ -193,6 +198,11 @@ class PretrainConfig:
         put(self, "log_std", _float("pretrain.log_std", self.log_std, ge=-20, le=2))
         put(self, "critic_timesteps", _int("pretrain.critic_timesteps", self.critic_timesteps, 0))
         put(self, "bc_epochs", _int("pretrain.bc_epochs", self.bc_epochs, 0))
+        put(
+            self,
+            "reading",
+            as_choice("pretrain.reading", self.reading, tuple(READINGS), ConfigError),
+        )
         put(
             self,
             "bc_learning_rate",

@@ -25,8 +25,8 @@ actor, by the same least squares, to the teacher's actions on the observations o
 rollout just used, for ``bc_epochs`` epochs. The labels are the teacher's on the states the
 current policy visits, as in DAgger's later rounds. The fit pulls on every visited state
 alike; PPO's updates push the actor away from the teacher only where the reward pays for
-it, so the actor settles where the two balance. The teacher is the rule controller under
-its default reading (``baselines.DEFAULT_READING``), as in DAgger.
+it, so the actor settles where the two balance. The teacher is the rule controller under the
+reading ``[pretrain] reading``, as in DAgger.
 """
 
 from __future__ import annotations
@@ -129,7 +129,7 @@ def dagger(
     venv = FlockingVecEnv(
         n_worlds=cfg.n_worlds, seed=cfg.seed + 1_000_000, torch_threads=None, **cfg.env
     )
-    teacher = LeeChongPolicy(params=venv.params)
+    teacher = LeeChongPolicy(params=venv.params, reading=pre.reading)
     rng = np.random.default_rng(cfg.seed)
     policy = model.policy
     n = venv.n_robots

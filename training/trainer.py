@@ -115,7 +115,7 @@ def _callbacks(
     if pre.teacher and pre.bc_epochs > 0:
         callbacks.append(
             TeacherRegulariser(
-                LeeChongPolicy(params=cfg.params).act,
+                LeeChongPolicy(params=cfg.params, reading=pre.reading).act,
                 epochs=pre.bc_epochs,
                 batch_size=pre.batch_size,
                 learning_rate=pre.bc_learning_rate,
