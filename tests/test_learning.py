@@ -255,3 +255,24 @@ def test_a_signal_during_imitation_marks_the_run_interrupted(
     )
     assert status["sessions"][-1]["outcome"] == "interrupted"
     assert not (tmp_path / "run" / "checkpoints").exists()
+
+
+def test_the_teacher_is_the_rules_under_the_configured_reading(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from training import imitation
+    from training.config import ConfigError
+
+    with pytest.raises(ConfigError, match="did you mean 'gated'"):
+        load_config(None, [*TINY_IMITATION, "pretrain.reading=gatd"])
+    cfg = load_config(None, [*TINY_IMITATION, "pretrain.reading=gated", "pretrain.rounds=1"])
+    readings: list[str] = []
+
+    class Recording(LeeChongPolicy):
+        def __init__(self, *args: object, reading: str = "default", **kw: object) -> None:
+            readings.append(reading)
+            super().__init__(*args, reading=reading, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(imitation, "LeeChongPolicy", Recording)
+    dagger(model_of(cfg), cfg)
+    assert readings == ["gated"]
