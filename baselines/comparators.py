@@ -159,9 +159,17 @@ class OlfatiSaberPolicy(ObservationPolicy):
       the previous ray and not above the next): the point of the obstacle nearest the robot
       on that face, the projection the paper places its β-agent at, to within the
       ray spacing.
-    - γ (navigation): c1γ G. The paper's −c1γ σ₁(q_i − q_r) toward a γ-agent q_r; the goal
-      here is a far light source seen as a direction, and σ₁(q_i − q_r) → −G as q_r goes to
-      infinity along G.
+    - γ (navigation): c1γ G + c1c σ₁(q̄_i − q_i). The paper's −c1γ σ₁(q_i − q_r) toward a
+      γ-agent q_r that every agent knows. The goal here is a far light source seen as a
+      direction: σ₁(q_i − q_r) → −G as q_r goes to infinity along G, which gives c1γ G, the
+      same for every robot. A common point is what holds the paper's flock together (its
+      Algorithm 1, without γ, fragments), and a direction pulls nobody together; so the
+      second part pulls a robot that has fewer than ``pull_below`` robots within r (3: a
+      robot at the rim of a group, or alone at r) toward the point it can sense, the
+      centroid q̄_i of the robots in its K slots (within SB), with σ₁ of a vector
+      z/√(1 + ‖z‖²). It is zero for a robot that senses nobody and leaves the robots inside
+      a lattice alone. ``c1_centroid=0`` is γ as a direction alone (docs/comparators.md
+      measures both).
 
     Dropped: every velocity-consensus term (c2α Σ a_ij(p_j − p_i), c2β Σ b_ik(p̂_k − p_i),
     −c2γ(p_i − p_r)). They need the robot's own and its neighbours' velocities; the
@@ -179,6 +187,10 @@ class OlfatiSaberPolicy(ObservationPolicy):
         eps, h_alpha, h_beta, a, b: the paper's ε = 0.1, h = 0.2 (φ_α), h = 0.9 (φ_β),
             a = b = 5.
         c1_alpha, c1_beta, c1_gamma: the gains of the α, β and γ terms.
+        c1_centroid: the gain of γ's pull toward the centroid of the robots in sight
+            (0: γ is the goal direction alone).
+        pull_below: the pull acts on the robots with fewer than this many robots within r
+            (a whole number >= 1; 1: only the robots with no α-neighbour).
         gain: action per unit of u (the kinematic map), so a lone robot moves at
             gain·c1γ of max_step along G.
     """
@@ -196,6 +208,8 @@ class OlfatiSaberPolicy(ObservationPolicy):
         "c1_alpha": 1.0,
         "c1_beta": 10.0,
         "c1_gamma": 3.0,
+        "c1_centroid": 1.0,
+        "pull_below": 3.0,
         "gain": 0.25,
     }
 
@@ -214,6 +228,11 @@ class OlfatiSaberPolicy(ObservationPolicy):
         self.c1_alpha = as_float("c1_alpha", v["c1_alpha"], ge=0, le=1e6)
         self.c1_beta = as_float("c1_beta", v["c1_beta"], ge=0, le=1e6)
         self.c1_gamma = as_float("c1_gamma", v["c1_gamma"], ge=0, le=1e6)
+        self.c1_centroid = as_float("c1_centroid", v["c1_centroid"], ge=0, le=1e6)
+        pull_below = as_float("pull_below", v["pull_below"], ge=1, le=1e6)
+        if not pull_below.is_integer():
+            raise ValueError(f"pull_below must be a whole number >= 1, got {pull_below!r}")
+        self.pull_below = int(pull_below)
         self.gain = as_float("gain", v["gain"], gt=0, le=1e6)
         # Lengths in the paper's units: d_u·d -> PAPER_D.
         self.scale = PAPER_D / (self.d * self.params.d_u)
@@ -260,7 +279,17 @@ class OlfatiSaberPolicy(ObservationPolicy):
         qb = points * self.scale
         zb = sigma_norm(np.hypot(qb[..., 0], qb[..., 1]), self.eps)
         u_beta = self.c1_beta * self._gradient(qb, np.where(agent, self.phi_beta(zb), 0.0))
-        return {"alpha": u_alpha, "beta": u_beta, "gamma": self.c1_gamma * goal}
+        # γ's sensed point: the centroid of the robots in sight (offsets are zero in empty
+        # slots), σ₁ of the vector toward it, for the robots with fewer than pull_below
+        # robots within r; nothing for a robot that sees nobody.
+        seen = visible.sum(axis=1)
+        centroid = q.sum(axis=1) / np.maximum(seen, 1)[:, None]
+        length = np.hypot(centroid[:, 0], centroid[:, 1])
+        pull = centroid / np.sqrt(1.0 + length * length)[:, None]
+        in_range = (visible & (z < self.r_alpha)).sum(axis=1)
+        pull *= (in_range < self.pull_below)[:, None]
+        u_gamma = self.c1_gamma * goal + self.c1_centroid * pull
+        return {"alpha": u_alpha, "beta": u_beta, "gamma": u_gamma}
 
     def controls(self, obs: FloatArray) -> FloatArray:
         t = self.terms(obs)

@@ -172,7 +172,8 @@ def test_pair_pushes_apart_when_close(cls: type) -> None:
 
 
 def test_olfati_pair_attracts_when_far_and_rests_at_d() -> None:
-    policy = OlfatiSaberPolicy(params=PARAMS, c1_gamma=0.0)
+    # The α term alone: no γ, neither the direction nor the pull toward the robots in sight.
+    policy = OlfatiSaberPolicy(params=PARAMS, c1_gamma=0.0, c1_centroid=0.0)
     far = policy.act(make_obs([(0.0, 1.1)])[None])[0]
     assert far[1] > 0.02 and abs(far[0]) < 1e-6
     at_d = policy.act(make_obs([(0.0, 1.0)])[None])[0]
@@ -180,6 +181,58 @@ def test_olfati_pair_attracts_when_far_and_rests_at_d() -> None:
     # Beyond r = κ·d = 1.2 d_u there is no interaction.
     beyond = policy.act(make_obs([(0.0, 1.25)])[None])[0]
     assert np.abs(beyond).max() < 1e-6
+
+
+def test_olfati_pull_toward_the_robots_in_sight_acts_at_the_rim_only() -> None:
+    policy = OlfatiSaberPolicy(params=PARAMS, c1_gamma=0.0)
+    assert (policy.c1_centroid, policy.pull_below) == (1.0, 3)
+    # One robot beyond r (2.5 d_u ahead): no α force, γ's pull toward it. In the paper's
+    # units the centroid is 2.5·7 = 17.5 away, so σ₁ of it has length 17.5/√(1 + 17.5²).
+    alone = policy.act(make_obs([(2.5, 0.0)])[None])[0]
+    expected = policy.gain * policy.c1_centroid * 17.5 / math.sqrt(1 + 17.5**2)
+    np.testing.assert_allclose(alone, [expected, 0.0], atol=1e-6)
+    # Inside a lattice (six robots at d_u all round) nothing pulls: 6 robots within r.
+    ring = [(math.cos(k * math.pi / 3), math.sin(k * math.pi / 3)) for k in range(6)]
+    np.testing.assert_allclose(policy.act(make_obs(ring)[None])[0], 0.0, atol=1e-6)
+    # A robot at the rim: two robots at d_u behind it (fewer than pull_below = 3 within
+    # r) and two more beyond r: pulled toward the centroid of all four, behind it.
+    rim = [(-1.0, 0.0), (-0.5, -math.sqrt(3) / 2), (-2.0, 0.0), (-1.5, -math.sqrt(3) / 2)]
+    pulled = policy.act(make_obs(rim)[None])[0]
+    alpha = OlfatiSaberPolicy(params=PARAMS, c1_gamma=0.0, c1_centroid=0.0)
+    extra = pulled - alpha.act(make_obs(rim)[None])[0]
+    centroid = np.mean(rim, axis=0) * 7.0
+    toward = centroid / math.sqrt(1 + centroid @ centroid)
+    np.testing.assert_allclose(extra, policy.gain * toward, atol=1e-6)
+    # With three robots within r the rim robot is left alone.
+    three = [*rim[:2], (0.5, -math.sqrt(3) / 2), (-2.0, 0.0)]
+    np.testing.assert_allclose(
+        policy.act(make_obs(three)[None])[0], alpha.act(make_obs(three)[None])[0], atol=1e-6
+    )
+    # pull_below counts robots, so it is a whole number.
+    with pytest.raises(ValueError, match="pull_below must be a whole number"):
+        OlfatiSaberPolicy(params=PARAMS, pull_below=2.5)
+
+
+def test_olfati_open_field_from_the_scenario_start_is_one_swarm() -> None:
+    # The done-when of issue 14, from the env's own random start (seed 101, the
+    # leaderboard's first seed): one swarm with a low deviation energy. With γ a direction
+    # alone (c1_centroid=0) the same episode ends as two swarms: a robot that starts
+    # beyond r of everyone is never pulled in (docs/comparators.md).
+    kwargs = {"scenario": "open", "n_robots": 100, "max_cycles": 1000}
+    swarms = {}
+    for c1 in (1.0, 0.0):
+        env = flocking_v0.parallel_env(**kwargs)
+        obs, _ = env.reset(seed=101)
+        policy = OlfatiSaberPolicy(env, c1_centroid=c1)
+        while env.agents:
+            obs, *_ = env.step(policy(obs))
+        m = env.unwrapped.metrics()
+        swarms[c1] = m["n_components"]
+        if c1:
+            assert m["deviation_energy"] < 0.01
+            assert m["relative_connectivity"] == 1.0
+            assert m["distance_matrix_error"] < 0.05
+    assert swarms == {1.0: 1, 0.0: 2}
 
 
 def test_reynolds_cohesion_attracts_far_neighbour() -> None:
