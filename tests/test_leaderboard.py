@@ -22,6 +22,8 @@ from training.leaderboard import (
     plan_from_dict,
     read_episodes,
     score,
+    spec_fingerprint,
+    stale_episodes,
 )
 
 ENV = {"n_robots": 6, "max_cycles": 12}
@@ -296,6 +298,49 @@ def test_a_bad_spec_is_one_line_before_any_episode(tmp_path, capsys):
     assert not (tmp_path / "docs").exists()
 
 
+def test_a_row_of_a_model_whose_file_has_changed_runs_again(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    import shutil
+
+    models = Path(__file__).resolve().parents[1] / "docs" / "results" / "models"
+    model = tmp_path / "m.zip"
+    shutil.copyfile(models / "fig7_imitation" / "model.zip", model)
+    spec = f"model:{model}"
+    plan = tiny_plan(tmp_path, scenarios=["open"], seeds=[1], robustness=[], claim=[])
+    plan["controller"] = [{"name": "m", "specs": [spec]}, {"name": "rules", "specs": ["rules"]}]
+    config = write_plan(tmp_path, plan)
+    assert cli_main(["leaderboard", "--config", str(config), "--no-progress"]) == 0
+    path = load_plan(config).out / EPISODES_FILE
+    first = read_episodes(path)
+    prints = {r["spec"]: r.get("fingerprint") for r in first.values()}
+    assert prints == {spec: spec_fingerprint(spec), "rules": None}
+    assert prints[spec].startswith("sha256:") and len(prints[spec]) == 7 + 64
+    page = load_plan(config).page.read_text()
+    assert f"`{spec}` (sha256 {prints[spec][7:19]}…)" in page
+    capsys.readouterr()
+
+    # Another model in the same place: its row is stale, and the page leaves it out ...
+    shutil.copyfile(models / "fig7_imitation_s1" / "model.zip", model)
+    assert stale_episodes(first, {spec: spec_fingerprint(spec)}) == {
+        k for k, r in first.items() if r["spec"] == spec
+    }
+    assert cli_main(["leaderboard", "--config", str(config), "--page-only"]) == 0
+    out = capsys.readouterr().out
+    assert f"1 episodes on file ran another file than {spec} holds now" in out
+    assert "Incomplete: 1 of the plan's 2 episodes" in load_plan(config).page.read_text()
+    # ... until it runs again, with the new file's fingerprint; the rules' row stays.
+    assert cli_main(["leaderboard", "--config", str(config), "--no-progress"]) == 0
+    assert "2 episodes in the plan, 1 on file, 1 to run" in capsys.readouterr().out
+    again = read_episodes(path)
+    assert {r["spec"]: r.get("fingerprint") for r in again.values()} == {
+        spec: spec_fingerprint(spec),
+        "rules": None,
+    }
+    assert spec_fingerprint(spec) != prints[spec]
+    rules_key = next(k for k, r in first.items() if r["spec"] == "rules")
+    assert again[rules_key] == first[rules_key]
+
+
 def test_the_committed_plan_loads_and_its_page_is_complete():
     """configs/leaderboard.toml is valid (every spec, env and option), and the committed
     docs/leaderboard/episodes.jsonl holds every episode of it."""
@@ -306,6 +351,9 @@ def test_the_committed_plan_loads_and_its_page_is_complete():
     }
     assert set(plan.scenarios) == {"open", "fig7", "fig9", "corridor"}
     episodes = read_episodes(root / plan.out / EPISODES_FILE)
+    # Every learned model's rows ran the file committed now.
+    specs = {s for c in plan.controllers for s in c.specs}
+    assert not stale_episodes(episodes, {s: spec_fingerprint(s) for s in specs})
     for scenario, env, seeds in plan.cells():
         for c in plan.controllers:
             assert score(plan, c, scenario, env, seeds, episodes, plan.metrics) is not None

@@ -20,7 +20,9 @@ acting through the PettingZoo API, ``episode_metrics`` of its record). Each fini
 episode is appended to ``OUT/episodes.jsonl``, keyed by its spec, scenario, env keywords,
 seed and recording interval, so a run stopped by the end of a session goes on where it
 stopped when the same command runs again: the episodes on file are not run twice
-(``--fresh`` ignores them). The page is built from that file alone, so ``--page-only``
+(``--fresh`` ignores them). A learned model's row also records the SHA-256 of the file it
+loaded (``spec_fingerprint``): a row whose model file has changed since is stale, is left
+out of the page and runs again. The page is built from that file alone, so ``--page-only``
 rebuilds it without running anything. The episodes run here, in ``--jobs`` local processes
 or on Ray (``--ray-address``, ``baselines.fanout``); the seeds fix every episode, so the file
 is the same whichever way they ran.
@@ -30,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import hashlib
 import json
 import math
 import subprocess
@@ -66,7 +69,13 @@ from training.harness import (
     iqm_ci,
     run_episode_task,
 )
-from training.policy_specs import PolicyError, policy_from_spec
+from training.policy_specs import (
+    MODEL_PREFIX,
+    RLLIB_PREFIX,
+    PolicyError,
+    policy_from_spec,
+    resolve_model_path,
+)
 
 EPISODES_FILE = "episodes.jsonl"
 _PLAN_KEYS = {
@@ -364,6 +373,35 @@ def read_episodes(path: Path) -> dict[str, dict[str, Any]]:
     return out
 
 
+def spec_fingerprint(spec: str) -> str | None:
+    """What a file-backed spec loads, as ``sha256:HEX``: the model zip of a ``model:`` spec
+    (or a ``PATH.zip``), every file of an ``rllib:`` checkpoint folder (relative names and
+    bytes, in name order); None for a spec that loads no file (the rules, the comparators,
+    random, zero), whose code the row's commit fixes."""
+    digest = hashlib.sha256()
+    if spec.startswith(RLLIB_PREFIX):
+        root = Path(spec[len(RLLIB_PREFIX) :]).expanduser()
+        for f in sorted(p for p in root.rglob("*") if p.is_file()):
+            digest.update(str(f.relative_to(root)).encode() + b"\0")
+            digest.update(f.read_bytes())
+    elif spec.startswith(MODEL_PREFIX) or spec.endswith(".zip"):
+        digest.update(resolve_model_path(spec).read_bytes())
+    else:
+        return None
+    return "sha256:" + digest.hexdigest()
+
+
+def stale_episodes(episodes: Mapping[str, Any], fingerprints: Mapping[str, str | None]) -> set[str]:
+    """The keys of the rows on file whose spec now loads another file than the row records
+    (``fingerprint``; a row that records none, for a spec that has one, is stale too)."""
+    return {
+        key
+        for key, row in episodes.items()
+        if fingerprints.get(row.get("spec", "")) is not None
+        and row.get("fingerprint") != fingerprints[row["spec"]]
+    }
+
+
 def _commit() -> str:
     try:
         return subprocess.run(
@@ -433,9 +471,12 @@ def run_pending(
     jobs: int,
     ray_address: str | None,
     progress: bool,
+    fingerprints: Mapping[str, str | None] | None = None,
 ) -> None:
     """Run the pending episodes in chunks, appending each chunk's rows to ``path`` as it
-    finishes (so a stop loses one chunk at most: 12 episodes per job)."""
+    finishes (so a stop loses one chunk at most: 12 episodes per job). A spec with a
+    fingerprint in ``fingerprints`` has it recorded in its rows."""
+    fingerprints = fingerprints or {}
     from tqdm.auto import tqdm
 
     chunk = 12 * jobs  # a new pool per chunk: big enough that its start-up does not count
@@ -468,6 +509,8 @@ def run_pending(
                         "commit": commit,
                         "metrics": metrics,
                     }
+                    if fingerprints.get(task.name) is not None:
+                        row["fingerprint"] = fingerprints[task.name]
                     f.write(json.dumps(_nan_to_none(row), allow_nan=False) + "\n")
             bar.update(len(tasks))
 
@@ -722,8 +765,17 @@ def format_page(
         "Controllers:",
         "",
     ]
+    loaded: dict[str, set[str]] = {}  # spec -> the fingerprints of the files its rows loaded
+    for row in episodes.values():
+        if row.get("fingerprint"):
+            loaded.setdefault(row["spec"], set()).add(str(row["fingerprint"]))
+
+    def spec_text(spec: str) -> str:
+        files = sorted(f.removeprefix("sha256:")[:12] for f in loaded.get(spec, ()))
+        return f"`{spec}`" + (f" (sha256 {', '.join(files)}…)" if files else "")
+
     for c in plan.controllers:
-        lines.append(f"- **{c.label}**: " + ", ".join(f"`{s}`" for s in c.specs))
+        lines.append(f"- **{c.label}**: " + ", ".join(spec_text(s) for s in c.specs))
     for scenario in plan.scenarios:
         lines += [
             "",
@@ -840,8 +892,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     specs = sorted({s for c in plan.controllers for s in c.specs})
     try:
         factories = {s: SpecFactory(s, policy_from_spec(s)) for s in specs}
+        fingerprints = {s: spec_fingerprint(s) for s in specs}
     except (FileNotFoundError, ValueError) as e:
         raise CommandError(str(e)) from None
+    stale = stale_episodes(done, fingerprints)
+    if stale:
+        names = sorted({done[k]["spec"] for k in stale})
+        print(
+            f"swarm-env leaderboard: {len(stale)} episodes on file ran another file than "
+            f"{', '.join(names)} holds now: they are left out and run again"
+        )
+        done = {k: v for k, v in done.items() if k not in stale}
     pending = pending_episodes(plan, done, factories)
     print(
         f"swarm-env leaderboard: {pending.total} episodes in the plan, "
@@ -859,6 +920,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 jobs=args.jobs,
                 ray_address=args.ray_address,
                 progress=not args.no_progress,
+                fingerprints=fingerprints,
             )
         except TaskError as e:  # the episodes finished before it are on file
             print(failure_text("swarm-env leaderboard", e, (PolicyError,)), file=sys.stderr)
@@ -866,6 +928,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         except FanOutError as e:
             raise CommandError(str(e)) from None
     episodes = read_episodes(path)
+    stale = stale_episodes(episodes, fingerprints)  # left so by a --page-only run
+    episodes = {k: v for k, v in episodes.items() if k not in stale}
     plots = [
         plot_axis(plan, a, episodes, plan.out / f"robustness_{a.option}.png") for a in plan.axes
     ]
