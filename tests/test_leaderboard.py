@@ -10,21 +10,25 @@ from pathlib import Path
 import pytest
 
 from swarm_env.cli import main as cli_main
-from training.harness import METRICS, MetricSummary, bootstrap_ci, iqm_ci
+from training.harness import METRICS, MetricSummary, SpecFactory, bootstrap_ci, iqm_ci
 from training.leaderboard import (
     EPISODES_FILE,
+    ModelChanged,
     best_rows,
     canonical_env,
     cell_text,
     episode_key,
     judge_claim,
     load_plan,
+    pending_episodes,
     plan_from_dict,
     read_episodes,
+    run_pending,
     score,
     spec_fingerprint,
     stale_episodes,
 )
+from training.policy_specs import policy_from_spec
 
 ENV = {"n_robots": 6, "max_cycles": 12}
 
@@ -340,11 +344,35 @@ def test_a_row_of_a_model_whose_file_has_changed_runs_again(tmp_path, capsys):
     rules_key = next(k for k, r in first.items() if r["spec"] == "rules")
     assert again[rules_key] == first[rules_key]
 
+    # A model file that changes while its episodes run: the chunk is not written.
+    plan_obj = load_plan(config)
+    factories = {s: SpecFactory(s, policy_from_spec(s)) for s in (spec, "rules")}
+    pending = pending_episodes(plan_obj, {}, factories)
+    with pytest.raises(ModelChanged, match="changed during the run"):
+        run_pending(
+            pending,
+            tmp_path / "new.jsonl",
+            jobs=1,
+            ray_address=None,
+            progress=False,
+            fingerprints={spec: "sha256:" + "0" * 64, "rules": None},
+        )
+    assert not (tmp_path / "new.jsonl").exists() or not (tmp_path / "new.jsonl").read_text()
 
-def test_the_committed_plan_loads_and_its_page_is_complete():
+    # A run config beside the model is part of what it loads.
+    alone = spec_fingerprint(spec)
+    (tmp_path / "config.toml").write_text('algorithm = "ppo"\n')
+    with_config = spec_fingerprint(spec)
+    assert with_config != alone
+    (tmp_path / "config.toml").write_text('algorithm = "a2c"\n')
+    assert spec_fingerprint(spec) != with_config
+
+
+def test_the_committed_plan_loads_and_its_page_is_complete(monkeypatch):
     """configs/leaderboard.toml is valid (every spec, env and option), and the committed
     docs/leaderboard/episodes.jsonl holds every episode of it."""
     root = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(root)  # the plan's model paths are relative to the repository
     plan = load_plan(root / "configs" / "leaderboard.toml")
     assert {"olfati-saber", "reynolds", "goal", "rules", "random", "zero"} <= {
         c.name for c in plan.controllers

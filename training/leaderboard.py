@@ -373,19 +373,43 @@ def read_episodes(path: Path) -> dict[str, dict[str, Any]]:
     return out
 
 
+class ModelChanged(RuntimeError):
+    """A model file changed while the leaderboard ran episodes of it."""
+
+
+def _digest_files(digest: Any, files: Iterable[tuple[str, Path]]) -> None:
+    """Feed each (name, file) pair to ``digest``: the name, a NUL, the file's bytes (read in
+    blocks), a NUL."""
+    for name, path in files:
+        digest.update(name.encode() + b"\0")
+        with path.open("rb") as f:
+            for block in iter(functools.partial(f.read, 1 << 20), b""):
+                digest.update(block)
+        digest.update(b"\0")
+
+
 def spec_fingerprint(spec: str) -> str | None:
-    """What a file-backed spec loads, as ``sha256:HEX``: the model zip of a ``model:`` spec
-    (or a ``PATH.zip``), every file of an ``rllib:`` checkpoint folder (relative names and
-    bytes, in name order); None for a spec that loads no file (the rules, the comparators,
-    random, zero), whose code the row's commit fixes."""
+    """What a file-backed spec loads, as ``sha256:HEX``, or None for a spec that loads no
+    file (the rules, the comparators, random, zero), whose code the row's commit fixes.
+
+    - ``model:PATH`` (or a bare ``PATH.zip``): the model zip, and the run config beside it
+      (``config.toml`` or ``config.json``: it names the algorithm that loads the zip);
+    - ``rllib:PATH``: every file of the checkpoint folder the policy loads (a run folder's
+      ``rllib_model/``), by relative name, in name order.
+
+    ``FileNotFoundError``/``ValueError`` naming the spec, as loading it would."""
     digest = hashlib.sha256()
     if spec.startswith(RLLIB_PREFIX):
-        root = Path(spec[len(RLLIB_PREFIX) :]).expanduser()
-        for f in sorted(p for p in root.rglob("*") if p.is_file()):
-            digest.update(str(f.relative_to(root)).encode() + b"\0")
-            digest.update(f.read_bytes())
+        from training.rllib import resolve_checkpoint
+
+        root = resolve_checkpoint(spec, spec[len(RLLIB_PREFIX) :])
+        files = sorted(p for p in root.rglob("*") if p.is_file())
+        _digest_files(digest, ((f.relative_to(root).as_posix(), f) for f in files))
     elif spec.startswith(MODEL_PREFIX) or spec.endswith(".zip"):
-        digest.update(resolve_model_path(spec).read_bytes())
+        model = resolve_model_path(spec)
+        configs = [model.parent / n for n in ("config.toml", "config.json")]
+        _digest_files(digest, [("model", model)])
+        _digest_files(digest, [(c.name, c) for c in configs if c.is_file()])
     else:
         return None
     return "sha256:" + digest.hexdigest()
@@ -497,6 +521,21 @@ def run_pending(
                 unit="episode",
                 label=EpisodeTask.label,
             )
+            # The workers loaded each model from its path: a file changed during the run
+            # would be scored under the digest taken before it, so stop instead.
+            for spec in sorted({t.name for t in tasks}):
+                before = fingerprints.get(spec)
+                if before is None:
+                    continue
+                try:
+                    now = spec_fingerprint(spec)
+                except (FileNotFoundError, ValueError):  # the file is gone
+                    now = None
+                if now != before:
+                    raise ModelChanged(
+                        f"the file of {spec} changed during the run; the {len(tasks)} "
+                        "episodes of the last chunk are not written: run the command again"
+                    )
             with path.open("a") as f:
                 for task, key, metrics in zip(tasks, pending.keys[start:], rows, strict=False):
                     row = {
@@ -898,9 +937,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     stale = stale_episodes(done, fingerprints)
     if stale:
         names = sorted({done[k]["spec"] for k in stale})
+        then = "left out of the page" if args.page_only else "left out and run again"
         print(
             f"swarm-env leaderboard: {len(stale)} episodes on file ran another file than "
-            f"{', '.join(names)} holds now: they are left out and run again"
+            f"{', '.join(names)} holds now: they are {then}"
         )
         done = {k: v for k, v in done.items() if k not in stale}
     pending = pending_episodes(plan, done, factories)
@@ -925,7 +965,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         except TaskError as e:  # the episodes finished before it are on file
             print(failure_text("swarm-env leaderboard", e, (PolicyError,)), file=sys.stderr)
             return 1
-        except FanOutError as e:
+        except (FanOutError, ModelChanged) as e:
             raise CommandError(str(e)) from None
     episodes = read_episodes(path)
     stale = stale_episodes(episodes, fingerprints)  # left so by a --page-only run
