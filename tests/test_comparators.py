@@ -191,8 +191,14 @@ def test_olfati_pull_toward_the_robots_in_sight_acts_at_the_rim_only() -> None:
     alone = policy.act(make_obs([(2.5, 0.0)])[None])[0]
     expected = policy.gain * policy.c1_centroid * 17.5 / math.sqrt(1 + 17.5**2)
     np.testing.assert_allclose(alone, [expected, 0.0], atol=1e-6)
-    # Inside a lattice (six robots at d_u all round) nothing pulls: 6 robots within r.
+    # Inside a lattice (six robots at d_u all round) nothing pulls: 6 robots within r, even
+    # with one more beyond r, which moves the centroid off the robot.
     ring = [(math.cos(k * math.pi / 3), math.sin(k * math.pi / 3)) for k in range(6)]
+    alpha_only = OlfatiSaberPolicy(params=PARAMS, c1_gamma=0.0, c1_centroid=0.0)
+    for seen in (ring, [*ring, (2.0, 0.0)]):
+        np.testing.assert_allclose(
+            policy.act(make_obs(seen)[None])[0], alpha_only.act(make_obs(seen)[None])[0], atol=1e-6
+        )
     np.testing.assert_allclose(policy.act(make_obs(ring)[None])[0], 0.0, atol=1e-6)
     # A robot at the rim: two robots at d_u behind it (fewer than pull_below = 3 within
     # r) and two more beyond r: pulled toward the centroid of all four, behind it.
