@@ -368,6 +368,26 @@ def test_a_row_of_a_model_whose_file_has_changed_runs_again(tmp_path, capsys):
     assert spec_fingerprint(spec) != with_config
 
 
+def test_an_rllib_fingerprint_is_the_checkpoint_a_run_folder_loads(tmp_path):
+    # A run folder: its final checkpoint in rllib_model/, and logs beside it that change as
+    # the run goes on. Only the checkpoint's files, by name and bytes, make the fingerprint.
+    run = tmp_path / "run"
+    ckpt = run / "rllib_model"
+    (ckpt / "policies").mkdir(parents=True)
+    (ckpt / "rllib_checkpoint.json").write_text("{}")
+    (ckpt / "policies" / "w.pt").write_bytes(b"weights")
+    (run / "progress.jsonl").write_text("{}\n")
+    first = spec_fingerprint(f"rllib:{run}")
+    assert first == spec_fingerprint(f"rllib:{ckpt}")
+    (run / "progress.jsonl").write_text("{}\n{}\n")
+    assert spec_fingerprint(f"rllib:{run}") == first
+    (ckpt / "policies" / "w.pt").write_bytes(b"weights, trained on")
+    assert spec_fingerprint(f"rllib:{run}") != first
+    assert spec_fingerprint("rules") is None and spec_fingerprint("olfati-saber") is None
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        spec_fingerprint(f"rllib:{tmp_path / 'nowhere'}")
+
+
 def test_the_committed_plan_loads_and_its_page_is_complete(monkeypatch):
     """configs/leaderboard.toml is valid (every spec, env and option), and the committed
     docs/leaderboard/episodes.jsonl holds every episode of it."""
