@@ -8,6 +8,7 @@ Every fault is a ``CommandError`` naming the file.
 from __future__ import annotations
 
 import zipfile
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -26,13 +27,14 @@ def first_line(e: BaseException) -> str:
     return f"{type(e).__name__}: {text[0]}" if text else type(e).__name__
 
 
-def read_checkpoint(path: Path) -> dict[str, Any]:
+def read_checkpoint(path: Path, what: str = "") -> dict[str, Any]:
     """The SB3 data of a PPO checkpoint (spaces, ``num_timesteps``...), without building it.
 
-    Raises ``CommandError`` naming the file if it is missing, not a zip (a truncated zip is
-    not one either), a zip that is not an SB3 model, or a model of another algorithm.
+    Raises ``CommandError`` naming the file (after ``what``, default ``--resume PATH``) if
+    it is missing, not a zip (a truncated zip is not one either), a zip that is not an SB3
+    model, or a model of another algorithm.
     """
-    what = f"--resume {path}"
+    what = what or f"--resume {path}"
     if not path.is_file():
         raise CommandError(f"{what}: no such checkpoint" + (" (a folder)" if path.is_dir() else ""))
     if not zipfile.is_zipfile(path):
@@ -63,18 +65,41 @@ def _describe(space: Any) -> str:
     return f"{type(space).__name__} of shape {shape}" if shape is not None else repr(space)
 
 
-def load_model(path: Path, cfg: TrainConfig, venv: VecMonitor) -> PPO:
-    """The PPO of checkpoint ``path`` on ``venv``; ``CommandError`` if it does not fit it."""
-    data = read_checkpoint(path)
+def _check_spaces(data: dict[str, Any], venv: VecMonitor, what: str, hint: str) -> None:
     for key in ("observation_space", "action_space"):
         theirs, ours = data[key], getattr(venv, key)
         if theirs != ours:
             a, b = _describe(theirs), _describe(ours)
-            what = f"{a} vs {b}" if a != b else f"both {a}, other bounds"
+            how = f"{a} vs {b}" if a != b else f"both {a}, other bounds"
             raise CommandError(
-                f"--resume {path}: its {key.replace('_', ' ')} differs from the run's env "
-                f"({what}); is it a checkpoint of another run?"
+                f"{what}: its {key.replace('_', ' ')} differs from the run's env ({how}); "
+                f"is it {hint}?"
             )
+
+
+def init_weights(model: PPO, path: Path, venv: VecMonitor) -> None:
+    """Copy the policy weights (actor, critic, log std) of the SB3 model ``path`` into
+    ``model`` (``TrainConfig.init_from``); its optimiser and step count stay ``model``'s.
+    ``CommandError`` naming the file if it is unreadable, observes or acts otherwise, or
+    has another architecture."""
+    what = f"init_from {path}"
+    _check_spaces(read_checkpoint(path, what), venv, what, "a model of another env")
+    _, params, _ = load_from_zip_file(path, device="cpu")
+    weights = (params or {}).get("policy")
+    if not isinstance(weights, Mapping):
+        raise CommandError(f"{what}: an SB3 model without policy weights")
+    try:
+        model.policy.load_state_dict(weights)
+    except (KeyError, RuntimeError) as e:
+        raise CommandError(
+            f"{what}: its policy's architecture is not this config's (set [attention] and "
+            f"[ppo] net_arch as it was trained): {first_line(e)}"
+        ) from None
+
+
+def load_model(path: Path, cfg: TrainConfig, venv: VecMonitor) -> PPO:
+    """The PPO of checkpoint ``path`` on ``venv``; ``CommandError`` if it does not fit it."""
+    _check_spaces(read_checkpoint(path), venv, f"--resume {path}", "a checkpoint of another run")
     try:
         model = PPO.load(path, env=venv, device="cpu")
     except Exception as e:  # anything SB3 cannot rebuild is an unusable checkpoint

@@ -80,6 +80,10 @@ class PPOConfig:
         net_arch: hidden layer sizes of the policy and value MLPs (separate networks).
         activation_fn: ``"tanh"`` or ``"relu"``.
         log_std_init: initial log standard deviation of the Gaussian policy.
+        exploration_share: the part of each robot's exploration noise variance that is
+            common to the robots of its world, in [0, 1] (``training.exploration``); 0 is
+            SB3's independent noise. Each robot's action stays N(mean, std²). SB3 only, and
+            only with ``env.frame = "goal"``, where a robot's frame is a world direction.
     """
 
     learning_rate: float = 3e-4
@@ -96,6 +100,7 @@ class PPOConfig:
     net_arch: tuple[int, ...] = (64, 64)
     activation_fn: str = "tanh"
     log_std_init: float = 0.0
+    exploration_share: float = 0.0
 
     def __post_init__(self) -> None:
         put = object.__setattr__
@@ -111,6 +116,11 @@ class PPOConfig:
         put(self, "max_grad_norm", _float("ppo.max_grad_norm", self.max_grad_norm, gt=0))
         put(self, "target_kl", _float("ppo.target_kl", self.target_kl, ge=0))
         put(self, "log_std_init", _float("ppo.log_std_init", self.log_std_init))
+        put(
+            self,
+            "exploration_share",
+            _float("ppo.exploration_share", self.exploration_share, ge=0, le=1),
+        )
         arch = self.net_arch
         if not isinstance(arch, (list, tuple)) or not all(is_int(h) and h >= 1 for h in arch):
             fail("ppo.net_arch", "a list of ints >= 1 (e.g. [64, 64])", arch, ConfigError)
@@ -274,6 +284,12 @@ class TrainConfig:
         progress_bar: show a tqdm progress bar.
         log_interval: write logs every this many PPO iterations.
         verbose: SB3 verbosity (0, 1 or 2).
+        init_from: a finished SB3 model (``model.zip`` or its run folder) whose policy
+            weights (actor, critic, log std) start PPO instead of fresh ones; ``{seed}`` in
+            it becomes the run's seed, so that each seed starts from its own model. Its
+            spaces and architecture must be this config's. It replaces ``[pretrain]``'s
+            DAgger rounds; the critic warm-up and the regulariser still apply. A resumed run
+            starts from its checkpoint and never reads it. "" = off. SB3 only.
     """
 
     backend: str = "sb3"
@@ -293,6 +309,7 @@ class TrainConfig:
     progress_bar: bool = True
     log_interval: int = 1
     verbose: int = 0
+    init_from: str = ""
 
     def __post_init__(self) -> None:
         put = object.__setattr__
@@ -315,6 +332,8 @@ class TrainConfig:
         put(self, "progress_bar", bool(self.progress_bar))
         put(self, "log_interval", _int("log_interval", self.log_interval, 1))
         put(self, "verbose", as_int("verbose", self.verbose, ge=0, le=2, error=ConfigError))
+        if not isinstance(self.init_from, str):
+            fail("init_from", 'a path string ("" = off)', self.init_from, ConfigError)
         for name, table in TABLES.items():
             value = getattr(self, name)
             if not isinstance(value, table):
@@ -322,6 +341,12 @@ class TrainConfig:
         put(self, "env", _validated_env(self.env))
         self._check_backend()
         params = self.params
+        if self.ppo.exploration_share > 0 and params.frame != "goal":
+            raise ConfigError(
+                "ppo.exploration_share > 0 draws the common noise in each robot's own frame, "
+                'one world direction only with env.frame = "goal"; this config\'s frame is '
+                f"{params.frame!r}"
+            )
         rollout = self.ppo.n_steps * self.n_worlds * params.n_robots
         if self.ppo.batch_size > rollout:
             raise ConfigError(
@@ -351,6 +376,12 @@ class TrainConfig:
                         'backend is "sb3"'
                     )
             return
+        for key, value in (
+            ("ppo.exploration_share", self.ppo.exploration_share),
+            ("init_from", self.init_from),
+        ):
+            if value:
+                raise ConfigError(f'{key} is SB3 only; this config\'s backend is "rllib"')
         if self.policy != "mlp":
             raise ConfigError(
                 f'policy = "{self.policy}" is an SB3 policy; backend = "rllib" trains RLlib\'s '
@@ -375,6 +406,14 @@ class TrainConfig:
     def params(self) -> FlockingParams:
         """The env's parameters (validated)."""
         return FlockingParams.from_kwargs(**self.env)
+
+    @property
+    def init_path(self) -> Path | None:
+        """``init_from`` for this run's seed (a folder means its ``model.zip``); None if off."""
+        if not self.init_from:
+            return None
+        path = Path(self.init_from.replace("{seed}", str(self.seed)))
+        return path / "model.zip" if path.is_dir() else path
 
     @property
     def num_envs(self) -> int:

@@ -32,8 +32,9 @@ from training.callbacks import (
     RewardTermsCallback,
     StopOnSignal,
 )
-from training.checkpoints import first_line, load_model
+from training.checkpoints import first_line, init_weights, load_model
 from training.config import TrainConfig
+from training.exploration import install_shared_exploration
 from training.features import NeighborAttentionExtractor
 from training.imitation import FreezeActor, TeacherRegulariser, dagger, imitation_summary
 from training.run_folder import (
@@ -240,6 +241,10 @@ def train(
         venv = make_training_env(cfg, cfg.seed)
         try:
             model = make_model(cfg, venv) if resume is None else load_model(resume, cfg, venv)
+            init = cfg.init_path
+            if resume is None and init is not None:
+                init_weights(model, init, venv)
+            install_shared_exploration(model, cfg.params.n_robots, cfg.ppo.exploration_share)
         except BaseException:
             venv.close()
             raise
@@ -268,7 +273,8 @@ def _run(
         start = model.num_timesteps
         record = RunRecord.start(run_dir, cfg, start, resume, in_place)
         _set_logger(model, cfg, record)
-        if resume is None and cfg.pretrain.teacher:  # a resumed run never imitates again
+        # A resumed run never imitates again, nor does one started from a model's weights.
+        if resume is None and cfg.pretrain.teacher and not cfg.init_from:
             t0 = time.perf_counter()
             _imitate(model, cfg, record, stop)
             print(f"imitation took {time.perf_counter() - t0:.1f} s")
