@@ -26,6 +26,7 @@ DEFAULT_TAGS = (
     "reward_terms/goal_progress",
     "reward_terms/safety",
     "reward_terms/obstacle_contact",
+    "reward_terms/swarm",
     *PAPER_KEYS,
 )
 

@@ -24,7 +24,14 @@ StepDicts = tuple[
     dict[str, dict[str, Any]],
 ]
 
-INFO_KEYS = ("distance_matrix", "goal_progress", "obstacle_contact", "safety", "isolation")
+INFO_KEYS = (
+    "distance_matrix",
+    "goal_progress",
+    "obstacle_contact",
+    "safety",
+    "isolation",
+    "swarm",
+)
 assert INFO_KEYS == TERMS, "FlockingEnv._infos must list rewards.TERMS in order"
 
 
@@ -76,7 +83,8 @@ class FlockingEnv(ParallelEnv):
     ``distance_matrix`` (Distance Matrix of paper eq. 1 over the robot and its two nearest
     visible robots, each pair error capped at d_u², in [-3w, 0]), ``goal_progress``
     (displacement along G / max_step), ``obstacle_contact``, ``safety`` (nearest robot closer
-    than ``safety_distance``) and ``isolation`` (no robot within SB). ``reset()``'s infos
+    than ``safety_distance``), ``isolation`` (no robot within SB) and ``swarm`` (outside the
+    world's largest swarm; weight 0 by default). ``reset()``'s infos
     carry the same keys, each term 0.0 and ``contact`` False: no step, no reward yet.
 
     ## Starting State
@@ -260,7 +268,7 @@ class FlockingEnv(ParallelEnv):
         step for every agent. ``INFO_KEYS`` is checked against
         ``rewards.TERMS`` at import, so the two cannot drift apart.
         """
-        dm, goal, contact, safety, isolation = (terms[name].tolist() for name in TERMS)
+        dm, goal, contact, safety, isolation, swarm = (terms[name].tolist() for name in TERMS)
         return {
             a: {
                 "distance_matrix": v1,
@@ -268,10 +276,11 @@ class FlockingEnv(ParallelEnv):
                 "obstacle_contact": v3,
                 "safety": v4,
                 "isolation": v5,
+                "swarm": v6,
                 "contact": c,
             }
-            for a, v1, v2, v3, v4, v5, c in zip(
-                self.agents, dm, goal, contact, safety, isolation, contacts.tolist()
+            for a, v1, v2, v3, v4, v5, v6, c in zip(
+                self.agents, dm, goal, contact, safety, isolation, swarm, contacts.tolist()
             )
         }
 

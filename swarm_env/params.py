@@ -127,6 +127,8 @@ class RewardWeights:
         obstacle_contact: weight of the penalty per obstacle contact.
         safety: weight of the penalty for a robot closer than ``safety_distance``.
         isolation: weight of the penalty for seeing no robot within SB.
+        swarm: weight of the penalty for a robot outside its world's largest swarm (0, the
+            default: off, and not computed).
     """
 
     distance_matrix: float = 1.0
@@ -134,6 +136,7 @@ class RewardWeights:
     obstacle_contact: float = 1.0
     safety: float = 1.0
     isolation: float = 1.0
+    swarm: float = 0.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

@@ -14,6 +14,14 @@ same rule defines the ``distance_matrix_error`` metric, so a perfect lattice sco
 | obstacle_contact  | -w if the robot's move was cut by, or it was pushed by, an obstacle     |
 | safety            | -w if its nearest robot is closer than ``safety_distance``              |
 | isolation         | -w if it sees no robot within SB                                       |
+| swarm             | -w if it is not in the largest swarm of its world (default w = 0: off) |
+
+``swarm`` reads the world, not the robot's observation: a swarm is a connected component
+of the link graph (robots within ``link_distance`` = (1+√3)/2 d_u, ``metrics.
+swarm_labels``, the metric's definition), and every robot outside the largest one (ties:
+the swarm of the lowest robot index) is docked. It pays a group that falls behind or runs
+ahead to rejoin, which ``isolation`` (a robot alone) does not. Failed robots are not in the
+graph and get 0. With weight 0 the components are not computed.
 
 The reward is the sum of the terms.
 """
@@ -22,10 +30,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm_env.metrics import swarm_labels
 from swarm_env.params import FlockingParams
 from swarm_env.sensing import Neighbors
 
-TERMS = ("distance_matrix", "goal_progress", "obstacle_contact", "safety", "isolation")
+TERMS = ("distance_matrix", "goal_progress", "obstacle_contact", "safety", "isolation", "swarm")
 
 
 def triangle_pair_errors(neighbors: Neighbors, d_u: float) -> np.ndarray:
@@ -62,8 +71,10 @@ def reward_terms(
     neighbors: Neighbors,
     goal_dir: np.ndarray,
     params: FlockingParams,
+    alive: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """Every weighted reward term, each an (N,) float array, for the state after a step."""
+    """Every weighted reward term, each an (N,) float array, for the state after a step.
+    ``alive`` (N,) bool marks the robots that have not failed (None: all)."""
     w = params.reward_weights
     d_u = params.d_u
     cap = d_u * d_u
@@ -76,7 +87,28 @@ def reward_terms(
         "obstacle_contact": -w.obstacle_contact * contacts.astype(float),
         "safety": -w.safety * (nearest < params.safety_distance),
         "isolation": -w.isolation * (~neighbors.valid[:, 0]),
+        "swarm": (
+            -w.swarm * outside_largest_swarm(positions, params.link_distance, alive)
+            if w.swarm
+            else np.zeros(len(positions))
+        ),
     }
+
+
+def outside_largest_swarm(
+    positions: np.ndarray, link_distance: float, alive: np.ndarray | None = None
+) -> np.ndarray:
+    """(N,) float: 1 for a live robot outside its world's largest swarm, else 0 (see the
+    module doc). One connected-components pass over the live robots."""
+    n = len(positions)
+    out = np.zeros(n)
+    live = np.arange(n) if alive is None else np.flatnonzero(alive)
+    if live.size == 0:
+        return out
+    _, labels = swarm_labels(positions[live], link_distance)
+    sizes = np.bincount(labels)
+    out[live] = labels != int(np.argmax(sizes))  # argmax: the first largest on a tie
+    return out
 
 
 def total_reward(terms: dict[str, np.ndarray]) -> np.ndarray:

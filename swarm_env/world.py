@@ -321,6 +321,7 @@ class FlockingWorld:
             self.neighbors,
             self.goal_dir,
             self.params,
+            None if self.all_alive else self.alive,
         )
         truncated = self.t >= self.params.max_cycles
         ended = truncated or not self.alive.any()
