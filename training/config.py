@@ -247,11 +247,51 @@ class RLlibConfig:
         put(self, "num_env_runners", _int("rllib.num_env_runners", self.num_env_runners, 0))
 
 
+@dataclass(frozen=True)
+class ResidualConfig:
+    """A residual policy on the rule controller (``training.residual``): the learned action
+    is a correction added to the rules', ``a = cap(rules(o) + scale * clip(r(o), -1, 1))``.
+    Off unless ``base`` is set. The saved model is then the residual ``r``; ``model:PATH``
+    reads this table from the config beside it and acts with ``a``.
+
+    Attributes:
+        base: ``""`` (off: the model's action is the action) or ``"rules"`` (the paper's
+            rule controller, ``baselines.lee_chong.LeeChongPolicy``).
+        reading: the base controller's reading of the paper, a key of ``baselines.READINGS``.
+        scale: the largest correction per action component, as a fraction of ``max_step``;
+            in (0, 2].
+        critic_timesteps: PPO timesteps with the actor frozen at the start of a new run
+            (``training.imitation.FreezeActor``), so that the value function is fitted to
+            the rules' returns before its advantages move the residual; >= 0.
+    """
+
+    base: str = ""
+    reading: str = "default"
+    scale: float = 0.25
+    critic_timesteps: int = 0
+
+    def __post_init__(self) -> None:
+        put = object.__setattr__
+        put(self, "base", as_choice("residual.base", self.base, TEACHERS, ConfigError))
+        put(
+            self,
+            "reading",
+            as_choice("residual.reading", self.reading, tuple(READINGS), ConfigError),
+        )
+        put(self, "scale", _float("residual.scale", self.scale, gt=0, le=2))
+        put(
+            self,
+            "critic_timesteps",
+            _int("residual.critic_timesteps", self.critic_timesteps, 0),
+        )
+
+
 TABLES: dict[str, type] = {
     "ppo": PPOConfig,
     "attention": AttentionConfig,
     "pretrain": PretrainConfig,
     "rllib": RLlibConfig,
+    "residual": ResidualConfig,
 }
 """The config's sub-tables (besides ``[env]``) and the dataclass each becomes."""
 
@@ -274,6 +314,8 @@ class TrainConfig:
         pretrain: imitation of a teacher before PPO (off by default).
         ppo: PPO hyper-parameters (for RLlib mapped by ``training.rllib.PPO_KEYS``).
         rllib: the RLlib backend's settings; left at their defaults with ``backend = "sb3"``.
+        residual: a residual policy on the rule controller (off by default; SB3 only, and
+            not with ``[pretrain] teacher``, whose fit targets the rules' action itself).
         seed: seeds torch, numpy, the action space and world ``w`` (``seed + w``).
         total_timesteps: SB3 timesteps (one per robot per step) to train for.
         checkpoint_every: save a checkpoint every this many timesteps; 0 = never.
@@ -300,6 +342,7 @@ class TrainConfig:
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     rllib: RLlibConfig = field(default_factory=RLlibConfig)
+    residual: ResidualConfig = field(default_factory=ResidualConfig)
     seed: int = 0
     total_timesteps: int = 1_000_000
     checkpoint_every: int = 100_000
@@ -347,6 +390,12 @@ class TrainConfig:
                 'one world direction only with env.frame = "goal"; this config\'s frame is '
                 f"{params.frame!r}"
             )
+        if self.residual.base and self.pretrain.teacher:
+            raise ConfigError(
+                "residual.base and pretrain.teacher cannot be combined: the residual model's "
+                "action is a correction to the rules' (0 = the rules), while imitation and the "
+                "teacher fit fit the model's action to the rules' action itself"
+            )
         rollout = self.ppo.n_steps * self.n_worlds * params.n_robots
         if self.ppo.batch_size > rollout:
             raise ConfigError(
@@ -379,6 +428,7 @@ class TrainConfig:
         for key, value in (
             ("ppo.exploration_share", self.ppo.exploration_share),
             ("init_from", self.init_from),
+            ("residual.base", self.residual.base),
         ):
             if value:
                 raise ConfigError(f'{key} is SB3 only; this config\'s backend is "rllib"')

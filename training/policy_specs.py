@@ -34,6 +34,7 @@ from baselines.simple import RandomPolicy, ZeroPolicy
 from swarm_env.checks import did_you_mean
 from swarm_env.episode import Policy, PolicyFactory
 from swarm_env.params import FlockingParams
+from training.config import ConfigError, ResidualConfig
 from training.run_folder import (
     CHECKPOINTS,
     MODEL_FILE,
@@ -270,8 +271,10 @@ def model_policy(spec: str) -> PolicyFactory:
     The algorithm class is read from the config beside the model (key ``algo`` or
     ``algorithm``; default PPO, what ``swarm-env train`` trains). The config's ``[env]``
     table is compared with each evaluation env (``observation_mismatch``), with a warning if
-    the observations differ. Raises ``FileNotFoundError`` for a missing file and
-    ``ValueError`` for a file SB3 cannot load.
+    the observations differ. A model trained as a residual on the rules (its config's
+    ``[residual] base = "rules"``, ``training.residual``) acts as the rules plus its
+    correction (``ResidualPolicy``). Raises ``FileNotFoundError`` for a missing file and
+    ``ValueError`` for a file SB3 cannot load or a bad ``[residual]`` table.
     """
     path = resolve_model_path(spec)
     try:
@@ -295,12 +298,33 @@ def model_policy(spec: str) -> PolicyFactory:
     except Exception as e:  # a corrupt or foreign zip: any loader error is a bad argument
         raise ValueError(f"policy {spec!r}: cannot load {str(path)!r}: {e}") from e
     warn_once = mismatch_warning(spec, config)
+    residual = residual_config(spec, config)
 
     def factory(env: Any) -> Policy:
         warn_once(env)
-        return SB3Policy(model, env, name=spec)
+        learned = SB3Policy(model, env, name=spec)
+        if not residual.base:
+            return learned
+        from baselines import LeeChongPolicy
+        from training.residual import ResidualPolicy
+
+        rules = LeeChongPolicy(env, reading=residual.reading)
+        return ResidualPolicy(learned, rules, residual.scale)
 
     return factory
+
+
+def residual_config(spec: str, config: Mapping[str, Any]) -> ResidualConfig:
+    """The ``[residual]`` table of a model's run config as a ``ResidualConfig`` (off if the
+    config has none: every model trained before residual policies). A bad table is a
+    ``ValueError`` naming the policy: acting without its base would be silently wrong."""
+    table = config.get("residual", {})
+    try:
+        if not isinstance(table, Mapping):
+            raise ConfigError(f"[residual] must be a table, got {table!r}")
+        return ResidualConfig(**table)
+    except (ConfigError, TypeError) as e:
+        raise ValueError(f"policy {spec!r}: its run config's [residual] table: {e}") from e
 
 
 def mismatch_warning(spec: str, config: Mapping[str, Any]) -> Callable[[Any], None]:

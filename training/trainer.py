@@ -22,7 +22,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
-from stable_baselines3.common.vec_env import VecMonitor
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from baselines.lee_chong import LeeChongPolicy
 from training.callbacks import (
@@ -37,6 +37,7 @@ from training.config import TrainConfig
 from training.exploration import install_shared_exploration
 from training.features import NeighborAttentionExtractor
 from training.imitation import FreezeActor, TeacherRegulariser, dagger, imitation_summary
+from training.residual import ResidualActions, residual_base
 from training.run_folder import (
     MODEL_FILE,
     RunRecord,
@@ -53,10 +54,16 @@ TB_NAME = "PPO"
 
 
 def make_training_env(cfg: TrainConfig, seed: int) -> VecMonitor:
-    """``FlockingVecEnv`` for ``cfg`` (world ``w`` seeded ``seed + w``) in SB3's ``VecMonitor``."""
-    return VecMonitor(
-        FlockingVecEnv(n_worlds=cfg.n_worlds, seed=seed, torch_threads=cfg.torch_threads, **cfg.env)
+    """``FlockingVecEnv`` for ``cfg`` (world ``w`` seeded ``seed + w``) in SB3's ``VecMonitor``;
+    with ``[residual] base = "rules"``, its actions are residuals on the rule controller's
+    (``training.residual.ResidualActions``, inside the monitor)."""
+    venv: VecEnv = FlockingVecEnv(
+        n_worlds=cfg.n_worlds, seed=seed, torch_threads=cfg.torch_threads, **cfg.env
     )
+    if cfg.residual.base:
+        res = cfg.residual
+        venv = ResidualActions(venv, residual_base(res.reading, cfg.params), res.scale)
+    return VecMonitor(venv)
 
 
 def policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
@@ -113,6 +120,8 @@ def _callbacks(
     pre = cfg.pretrain
     if pre.teacher and pre.critic_timesteps > 0:
         callbacks.append(FreezeActor(pre.critic_timesteps))
+    if cfg.residual.base and cfg.residual.critic_timesteps > 0:
+        callbacks.append(FreezeActor(cfg.residual.critic_timesteps))
     if pre.teacher and pre.bc_epochs > 0:
         callbacks.append(
             TeacherRegulariser(
