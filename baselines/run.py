@@ -249,10 +249,18 @@ def write_run(plan: RunPlan, result: RunResult) -> list[Path]:
     return written
 
 
+# A title longer than this (characters) no longer fits the figures' width on one line.
+TITLE_WIDTH = 60
+
+
 def run_title(rec: EpisodeRecord, policy: str | None = None) -> str:
-    """The scenario, N, SB and the seed of a run, after ``policy`` (the figures' title)."""
+    """The scenario, N, SB and the seed of a run, after ``policy`` (the figures' title); on
+    two lines when one would run past ``TITLE_WIDTH`` (a model's name is long)."""
     where = f"{rec.scenario}, N = {rec.n_robots}, SB = {rec.sensing_radius:g} d_u, seed {rec.seed}"
-    return f"{policy}: {where}" if policy else where
+    if not policy:
+        return where
+    joint = f"{policy}: {where}"
+    return joint if len(joint) <= TITLE_WIDTH else f"{policy}\n{where}"
 
 
 def print_summary(summary: dict[str, Any]) -> None:

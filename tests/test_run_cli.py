@@ -276,3 +276,16 @@ def test_reproduce_quick_writes_the_report_and_its_figures(tmp_path: Path) -> No
     assert "fig8_neighbors_n80_100_120.png" in figures and "fig7_n100.gif" in figures
     for name in figures:
         assert (tmp_path / "figures" / name).stat().st_size > 0, name
+
+
+def test_a_long_policy_name_puts_the_title_on_two_lines() -> None:
+    from baselines.run import TITLE_WIDTH, run_title
+    from swarm_env.episode import EpisodeRecord
+
+    rec = EpisodeRecord("fig7", 100, 3.5, 101, 0.1)
+    assert run_title(rec) == "fig7, N = 100, SB = 3.5 d_u, seed 101"
+    assert run_title(rec, "rules") == "rules: fig7, N = 100, SB = 3.5 d_u, seed 101"
+    long = "model-fig7_residual_swarm_scale0.1_s0"
+    title = run_title(rec, long)
+    assert title == f"{long}\nfig7, N = 100, SB = 3.5 d_u, seed 101"
+    assert all(len(line) <= TITLE_WIDTH for line in title.splitlines())
