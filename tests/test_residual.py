@@ -15,7 +15,7 @@ from baselines import LeeChongPolicy
 from swarm_env import flocking_v0
 from training.config import ConfigError, load_config
 from training.policy_specs import policy_from_spec
-from training.residual import ResidualActions, ResidualPolicy, compose, residual_base
+from training.residual import ResidualActions, ResidualPolicy, compose
 from training.train import main
 from training.trainer import make_training_env
 from training.vec_env import FlockingVecEnv
@@ -74,9 +74,10 @@ def test_a_residual_changes_the_step_by_its_scaled_amount() -> None:
 
 def test_the_wrapper_refuses_bad_use() -> None:
     venv = FlockingVecEnv(n_worlds=1, seed=0, torch_threads=None, **world_kwargs())
+    rules = LeeChongPolicy(params=venv.params).act
     with pytest.raises(ValueError, match="scale"):
-        ResidualActions(venv, residual_base("default", venv.params), 0.0)
-    wrapped = ResidualActions(venv, residual_base("default", venv.params), 0.2)
+        ResidualActions(venv, rules, 0.0)
+    wrapped = ResidualActions(venv, rules, 0.2)
     with pytest.raises(RuntimeError, match="before reset"):
         wrapped.step_async(np.zeros((6, 2)))
     wrapped.reset()

@@ -108,12 +108,12 @@ class ResidualPolicy:
     @property
     def behaviors(self) -> tuple[str, ...]:
         """The rule controller's behaviour names (``swarm-env run`` colours robots by them)."""
-        return tuple(getattr(self.rules, "behaviors", ()))
+        return self.rules.behaviors
 
     @property
     def last_behavior(self) -> Any:
-        """The base controller's behaviour codes of the last call."""
-        return getattr(self.rules, "last_behavior", None)
+        """The rule controller's behaviour codes of the last call."""
+        return self.rules.last_behavior
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         keys = list(observations)
@@ -126,8 +126,3 @@ class ResidualPolicy:
             np.stack([base[a] for a in keys]), np.stack([residual[a] for a in keys]), self.scale
         )
         return dict(zip(keys, actions))
-
-
-def residual_base(reading: str, params: Any) -> BaseAct:
-    """The rule controller's batch ``act`` under ``reading``, for ``ResidualActions``."""
-    return LeeChongPolicy(params=params, reading=reading).act

@@ -37,7 +37,7 @@ from training.config import TrainConfig
 from training.exploration import install_shared_exploration
 from training.features import NeighborAttentionExtractor
 from training.imitation import FreezeActor, TeacherRegulariser, dagger, imitation_summary
-from training.residual import ResidualActions, residual_base
+from training.residual import ResidualActions
 from training.run_folder import (
     MODEL_FILE,
     RunRecord,
@@ -62,7 +62,8 @@ def make_training_env(cfg: TrainConfig, seed: int) -> VecMonitor:
     )
     if cfg.residual.base:
         res = cfg.residual
-        venv = ResidualActions(venv, residual_base(res.reading, cfg.params), res.scale)
+        rules = LeeChongPolicy(params=cfg.params, reading=res.reading)
+        venv = ResidualActions(venv, rules.act, res.scale)
     return VecMonitor(venv)
 
 
