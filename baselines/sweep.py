@@ -82,6 +82,8 @@ from swarm_env.clitools import (
     Parser,
     check_targets,
     check_writable,
+    claim,
+    claim_if_free,
     distinct,
     nonnegative_int,
     positive_int,
@@ -394,7 +396,8 @@ def output_files(path: Path, overwrite: bool = False) -> tuple[Path, Path]:
     next free ``PATH_2``, ``PATH_3`` ... if either exists, unless ``overwrite``.
 
     The rule of every ``swarm-env`` output (``swarm_env.clitools``), for a pair of files.
-    Checks that they can be written; creates nothing. ``CommandError`` if not.
+    Checks that they can be written and claims the pair for this process (a second sweep
+    started at the same time takes ``PATH_2``); creates nothing. ``CommandError`` if not.
     """
     if path.is_dir():
         raise CommandError(f"--out {path}: is a folder; give a file name PATH.md")
@@ -406,9 +409,16 @@ def output_files(path: Path, overwrite: bool = False) -> tuple[Path, Path]:
     md = path.with_suffix(".md")
     check_writable(md.parent, what=f"--out {path}: folder")
     k = 1
-    while not overwrite and (md.exists() or md.with_suffix(".json").exists()):
-        k += 1
-        md = path.with_name(f"{path.stem}_{k}.md")
+
+    def free(md: Path) -> bool:
+        return not md.exists() and not md.with_suffix(".json").exists()
+
+    if overwrite:
+        claim(md, what="--out")
+    else:  # claimed, so that two sweeps started together never write one pair
+        while not claim_if_free(md, free):
+            k += 1
+            md = path.with_name(f"{path.stem}_{k}.md")
     pair = (md, md.with_suffix(".json"))
     check_targets(md.parent, [p.name for p in pair], what=f"--out {path}:")
     return pair

@@ -12,14 +12,28 @@ The rules, the same for ``run``, ``reproduce``, ``sweep``, ``bench``, ``train``,
   asked for if it does not exist or is empty; if it holds files, the next free
   ``NAME_2``, ``NAME_3`` ... beside it (the command prints where it wrote), unless the user
   passed ``--overwrite``, which writes into the folder as it is.
+- **A folder chosen is claimed at once**, so that two commands started together never
+  choose the same one (the check and the choice are one step). A claim is an exclusive
+  lock (``fcntl.flock``) held by the process until it ends, on a lock file named after the
+  folder's absolute path in ``claims_dir()`` (the temp folder; nothing is written beside
+  the output, and a failed command leaves nothing behind). A folder claimed by another live
+  process is not free, even while it is still empty or absent: the second command takes
+  ``NAME_2``; with ``--overwrite`` it is refused. A process passes the folders it claimed
+  for a child (``swarm-env train --seeds --jobs``) in ``SWARM_ENV_CLAIMS``
+  (``claims_env``). Locks are per machine (not across NFS clients) and per user; on a
+  system without ``fcntl`` the claim is only the check.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import hashlib
 import os
 import tempfile
-from collections.abc import Iterable, Sequence
+import threading
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import NoReturn, TypeVar
 
@@ -107,26 +121,184 @@ def check_writable(path: Path, what: str = "--out") -> None:
     os.unlink(probe)
 
 
-def output_dir(path: Path, *, overwrite: bool = False, what: str = "--out") -> Path:
-    """The folder a command should write: ``path``, or the next free ``path_K``.
+CLAIMS_ENV = "SWARM_ENV_CLAIMS"
+"""The environment variable through which a parent passes a child the folders it claimed
+for it (``claims_env``): their claim keys, separated by ``os.pathsep``."""
 
-    See the module docstring for the rule. Checks that the folder can be written, creates
-    nothing: the caller makes it (``mkdir(parents=True, exist_ok=True)``) once its inputs
-    are validated.
+
+@dataclass
+class _Claim:
+    fd: int
+    lock: Path
+    path: Path
+    hold: bool  # kept until the process ends, even once the folder holds files
+
+
+_HELD: dict[str, _Claim] = {}  # claim key -> this process's lock
+_CLAIMING = threading.Lock()  # one claim at a time in this process
+
+
+def claims_dir() -> Path:
+    """Where the lock files of output folders are: ``<temp>/swarm-env-claims-<uid>``."""
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    return Path(tempfile.gettempdir()) / f"swarm-env-claims-{uid}"
+
+
+def claim_key(path: Path) -> str:
+    """The name of ``path``'s claim: a digest of its absolute, resolved path."""
+    return hashlib.sha256(str(Path(os.path.abspath(path)).resolve()).encode()).hexdigest()[:40]
+
+
+def claims_env(paths: Iterable[Path]) -> dict[str, str]:
+    """The environment entry that hands a child process this process's claims on ``paths``
+    (the child then treats them as its own; the parent keeps the locks while it waits)."""
+    return {CLAIMS_ENV: os.pathsep.join(claim_key(p) for p in paths)}
+
+
+def _inherited() -> set[str]:
+    return {k for k in os.environ.get(CLAIMS_ENV, "").split(os.pathsep) if k}
+
+
+def _lock(key: str) -> tuple[int, Path] | None:
+    """An exclusive lock on ``key``'s lock file: ``(fd, file)``, or None if another process
+    holds it. ``(-1, file)`` where no lock can be taken (no ``fcntl``, no temp folder)."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: the claim is only the check
+        return -1, Path()
+    folder = claims_dir()
+    lock = folder / f"{key}.lock"
+    for _ in range(100):
+        try:
+            folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o600)
+        except OSError:
+            return -1, lock
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            return None
+        try:  # the file may have been removed (released) between open and flock
+            same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+        except OSError:
+            same = False
+        if same:
+            return fd, lock
+        os.close(fd)
+    return -1, lock
+
+
+def _unlock(fd: int, lock: Path, remove: bool) -> None:
+    if fd < 0:
+        return
+    if remove:  # only once the folder holds files: a later claimer sees it taken anyway
+        with contextlib.suppress(OSError):
+            os.unlink(lock)
+    os.close(fd)
+
+
+def _holds_files(path: Path) -> bool:
+    try:
+        return path.is_dir() and any(path.iterdir())
+    except OSError:
+        return False
+
+
+def _release_filled() -> None:
+    """Drop this process's claims on folders that now hold files (a file is a claim)."""
+    for key, c in list(_HELD.items()):
+        if not c.hold and _holds_files(c.path):
+            del _HELD[key]
+            _unlock(c.fd, c.lock, remove=True)
+
+
+def _claim(path: Path, free: Callable[[Path], bool], hold: bool) -> bool | None:
+    """Claim ``path`` if ``free(path)``: True if claimed (or this process, or its parent,
+    holds it already), False if it is not free, None if another process holds it."""
+    key = claim_key(path)
+    if key in _HELD:
+        _HELD[key].hold |= hold
+        return free(path)
+    got = _lock(key)
+    if got is None:
+        return free(path) if key in _inherited() else None
+    fd, lock = got
+    if not free(path):
+        _unlock(fd, lock, remove=_holds_files(path))
+        return False
+    _HELD[key] = _Claim(fd, lock, path, hold)
+    return True
+
+
+def _empty_or_absent(path: Path) -> bool:
+    return not path.exists() or (path.is_dir() and not any(path.iterdir()))
+
+
+def claim(path: Path, what: str = "--out", free: Callable[[Path], bool] | None = None) -> None:
+    """Claim ``path`` for this process until it ends, whatever it holds (a folder written in
+    place: ``--overwrite``, a resumed run); ``CommandError`` if another process holds it."""
+    with _CLAIMING:
+        if _claim(path, free or (lambda p: True), hold=True) is None:
+            raise CommandError(
+                f"{what} {path}: another swarm-env command is writing it now "
+                "(wait for it to end, or choose another folder)"
+            )
+
+
+def claim_if_free(path: Path, free: Callable[[Path], bool]) -> bool:
+    """Claim ``path`` (a folder or a file name) for this process if ``free(path)`` and no
+    other process holds it; whether it did. For outputs that are not one folder (the file
+    pair of ``swarm-env sweep --out``)."""
+    with _CLAIMING:
+        _release_filled()
+        return bool(_claim(path, free, hold=False))
+
+
+def output_dir(
+    path: Path, *, overwrite: bool = False, what: str = "--out", hold: bool = False
+) -> Path:
+    """The folder a command should write: ``path``, or the next free ``path_K``, claimed.
+
+    See the module docstring for the rule. Checks that the folder can be written and claims
+    it (free = absent or empty, and not claimed by another process); creates nothing: the
+    caller makes it (``mkdir(parents=True, exist_ok=True)``) once its inputs are validated.
+    ``--overwrite`` claims ``path`` as it is, and is refused if another process holds it.
+    A claim is released when the process ends, or (unless ``hold``) at this process's next
+    ``output_dir`` once the folder holds files.
     """
     check_writable(path, what)
-    if overwrite or not path.exists() or not any(path.iterdir()):
+    with _CLAIMING:
+        _release_filled()
+    if overwrite:
+        claim(path, what)
         return path
-    # ".", ".." and "a/.." have no name of their own: the _K goes beside the folder meant.
-    normal = Path(os.path.normpath(path))
-    path = normal.resolve() if normal.name in ("", ".", "..") else normal
-    k = 2
-    while True:
-        candidate = path.with_name(f"{path.name}_{k}")
-        if not candidate.exists() or (candidate.is_dir() and not any(candidate.iterdir())):
-            check_writable(candidate, what)
-            return candidate
-        k += 1
+    with _CLAIMING:
+        if _claim(path, _empty_or_absent, hold):
+            return path
+        # ".", ".." and "a/.." have no name of their own: the _K goes beside the folder meant.
+        normal = Path(os.path.normpath(path))
+        base = normal.resolve() if normal.name in ("", ".", "..") else normal
+        k = 2
+        while True:
+            candidate = base.with_name(f"{base.name}_{k}")
+            if _claim(candidate, _empty_or_absent, hold):
+                break
+            k += 1
+    try:
+        check_writable(candidate, what)
+    except CommandError:
+        release(candidate)
+        raise
+    return candidate
+
+
+def release(path: Path) -> None:
+    """Give up this process's claim on ``path`` (if it holds one)."""
+    with _CLAIMING:
+        c = _HELD.pop(claim_key(path), None)
+        if c is not None:
+            _unlock(c.fd, c.lock, remove=_holds_files(c.path))
 
 
 def distinct(values: Iterable[T], option: str) -> list[T]:

@@ -27,7 +27,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from swarm_env.clitools import CommandError, output_dir
+from swarm_env.clitools import CommandError, claim, output_dir, release
 from training.config import TrainConfig
 
 if TYPE_CHECKING:
@@ -201,16 +201,36 @@ def can_continue_in_place(run_dir: Path, checkpoint: Path) -> bool:
 
 
 def choose_run_dir(path: Path, overwrite: bool) -> tuple[Path, bool]:
-    """The run folder for ``path`` by the output-folder rule, and whether it holds a run to
-    replace (``--overwrite``). Creates nothing; ``CommandError`` if it cannot be written."""
-    run_dir = output_dir(path, overwrite=overwrite, what="run folder (--output-dir/--run-name)")
+    """The run folder for ``path`` by the output-folder rule, claimed for this process until
+    it ends (``swarm_env.clitools.output_dir``: a second ``train`` started at the same time
+    takes ``NAME_2``), and whether it holds a run to replace (``--overwrite``, refused while
+    another process trains in it). Creates nothing; ``CommandError`` if it cannot be
+    written."""
+    run_dir = output_dir(
+        path, overwrite=overwrite, what="run folder (--output-dir/--run-name)", hold=True
+    )
     replace = overwrite and run_dir.is_dir() and any(run_dir.iterdir())
     if replace and not any((run_dir / name).exists() for name in (CONFIG_FILE, STATUS_FILE)):
+        release(run_dir)
         raise CommandError(
             f"--overwrite: {run_dir} holds files but no run (no {CONFIG_FILE}); "
             "not removing anything in it"
         )
     return run_dir, replace
+
+
+def claim_in_place(run_dir: Path, checkpoint: Path) -> bool:
+    """Claim ``run_dir`` to continue its interrupted run from ``checkpoint`` in place, and
+    say whether that still holds once claimed (``can_continue_in_place``; two resumes of
+    one checkpoint started together: the second is refused). ``CommandError`` if another
+    process holds the folder."""
+    if not can_continue_in_place(run_dir, checkpoint):
+        return False
+    claim(run_dir, what=f"--resume {checkpoint}: its run folder")
+    if can_continue_in_place(run_dir, checkpoint):
+        return True
+    release(run_dir)
+    return False
 
 
 def open_run_dir(run_dir: Path, cfg: TrainConfig, replace: bool, in_place: bool) -> None:

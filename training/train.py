@@ -62,6 +62,7 @@ from swarm_env.clitools import (
     CommandError,
     Parser,
     check_writable,
+    claims_env,
     distinct,
     nonnegative_int,
     positive_int,
@@ -70,8 +71,8 @@ from training.checkpoints import read_checkpoint
 from training.config import ConfigError, TrainConfig, load_config
 from training.run_folder import (
     CONFIG_FILE,
-    can_continue_in_place,
     choose_run_dir,
+    claim_in_place,
     read_status,
     run_dir_of,
 )
@@ -354,7 +355,7 @@ def plan_resume(args: argparse.Namespace) -> Plan:
         )
     parent = run_dir_of(checkpoint)
     moved = (cfg.output_dir, cfg.run_name) != (saved.output_dir, saved.run_name)
-    if not moved and can_continue_in_place(parent, checkpoint):
+    if not moved and claim_in_place(parent, checkpoint):
         check_writable(parent, what="run folder")
         return Plan(cfg, parent, resume=checkpoint, in_place=True)
     where = Path(cfg.output_dir) if cfg.output_dir != saved.output_dir else parent.parent
@@ -465,6 +466,17 @@ def child_command(run: SeedRun) -> list[str]:
     return argv
 
 
+def child_env(run: SeedRun) -> dict[str, str]:
+    """The environment of ``run``'s child: ours, one BLAS thread per torch thread, and this
+    process's claim on the run folder it chose, which the child takes over
+    (``swarm_env.clitools.claims_env``; a stranger would take ``NAME_2``)."""
+    env = dict(os.environ)
+    # One thread per child for BLAS too, as torch_threads does for torch.
+    env.setdefault("OMP_NUM_THREADS", str(run.plan.cfg.torch_threads))
+    env.update(claims_env([run.plan.run_dir]))
+    return env
+
+
 _OUTPUT = threading.Lock()  # one child's line at a time, never two run into each other
 
 
@@ -506,9 +518,7 @@ def train_in_parallel(runs: Sequence[SeedRun], jobs: int) -> int | None:
         while running or (pending and not stop):
             while pending and len(running) < jobs and not stop:
                 r = pending.pop(0)
-                env = dict(os.environ)
-                # One thread per child for BLAS too, as torch_threads does for torch.
-                env.setdefault("OMP_NUM_THREADS", str(r.plan.cfg.torch_threads))
+                env = child_env(r)
                 cmd = child_command(r)
                 shown = shlex.join(["python", *cmd[1:]])
                 with _OUTPUT:
