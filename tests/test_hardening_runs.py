@@ -183,14 +183,14 @@ def test_seeds_in_parallel_children_write_the_folders_their_parent_chose(
     [
         "olfati-saber:kappa=1,kappa=2",
         "olfati-saber:kappa=1, kappa=1",
-        "reynolds:separation=1,cohesion=2,separation=3",
+        "reynolds:w_sep=1,w_coh=2,w_sep=3",
     ],
 )
 def test_a_policy_spec_refuses_a_key_given_twice(spec: str) -> None:
     from training.policy_specs import policy_from_spec
 
     key = spec.split(":")[1].split("=")[0]
-    with pytest.raises(ValueError, match=f"{key!r} given twice"):
+    with pytest.raises(ValueError, match=f"{key.strip()!r} given twice"):
         policy_from_spec(spec)
 
 

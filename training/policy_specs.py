@@ -97,9 +97,9 @@ def _comparator_factory(name: str, **kwargs: float) -> PolicyFactory:
 
 def tuned_policy(spec: str) -> PolicyFactory:
     """The factory of ``NAME:KEY=VALUE,...`` for a comparator of ``TUNABLE_POLICIES``: its
-    parameters (numbers) set to the values given. A malformed spec, an unknown parameter
-    or a bad value is a ``ValueError`` naming it, found here (the policy is built once on
-    the default env parameters)."""
+    parameters (numbers) set to the values given. A malformed spec, an unknown parameter,
+    one given twice or a bad value is a ``ValueError`` naming it, found here (the policy is
+    built once on the default env parameters)."""
     import baselines
 
     name, _, text = spec.partition(":")
@@ -115,6 +115,10 @@ def tuned_policy(spec: str) -> PolicyFactory:
             raise ValueError(
                 f"policy {spec!r}: give {name}:KEY=VALUE,... with numbers, got {item!r}; "
                 f"the parameters are {', '.join(cls.DEFAULTS)}"
+            )
+        if key.strip() in kwargs:  # the last one would win silently
+            raise ValueError(
+                f"policy {spec!r}: parameter {key.strip()!r} given twice; give each once"
             )
         kwargs[key.strip()] = number
     try:
