@@ -6,13 +6,14 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
-import textwrap
 import time
 from pathlib import Path
 
 import pytest
+from shared import TINY_TRAIN
 
 from swarm_env.clitools import CommandError, claims_env, output_dir, release
 
@@ -200,4 +201,196 @@ def test_a_policy_spec_with_distinct_keys_still_works() -> None:
     assert callable(policy_from_spec("olfati-saber:kappa=1.3,c1_gamma=2"))
 
 
-_ = (json, textwrap)
+# ---- a residual run with checkpoints, for classes 2 and 3 -----------------------------------
+@pytest.fixture(scope="module")
+def residual_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A residual run of 512 timesteps with checkpoints at 256 and 512."""
+    from training.train import main
+
+    out = tmp_path_factory.mktemp("hardening")
+    code = main(
+        [
+            *TINY_TRAIN,
+            f"--output-dir={out}",
+            "--run-name=res",
+            "--total-timesteps=512",
+            "--set=residual.base=rules",
+            "--set=residual.scale=0.5",
+            "--set=residual.critic_timesteps=0",
+            "--set=checkpoint_every=256",
+        ]
+    )
+    assert code == 0
+    run = out / "res"
+    assert (run / "checkpoints" / "model_256_steps.zip").is_file()
+    return run
+
+
+@pytest.fixture
+def run_copy(residual_run: Path, tmp_path: Path) -> Path:
+    """A copy of the residual run to edit."""
+    run = tmp_path / "runs" / "res"
+    shutil.copytree(residual_run, run)
+    return run
+
+
+# ---- class 2: a checkpoint acts with its run's config, or is refused -------------------------
+def test_a_residual_checkpoint_acts_as_the_rules_plus_its_correction(residual_run: Path) -> None:
+    from swarm_env import flocking_v0
+    from training.policy_specs import policy_from_spec
+    from training.residual import ResidualPolicy
+
+    for spec in (
+        f"model:{residual_run / 'checkpoints' / 'model_256_steps.zip'}",
+        str(residual_run / "checkpoints" / "model_512_steps.zip"),  # a bare PATH.zip too
+    ):
+        policy = policy_from_spec(spec)(flocking_v0.parallel_env(scenario="fig7", n_robots=4))
+        assert isinstance(policy, ResidualPolicy)
+        assert policy.scale == 0.5
+
+
+@pytest.mark.parametrize(
+    "where", ["orphan/checkpoints/model_256_steps.zip", "elsewhere/model_256_steps.zip"]
+)
+def test_a_checkpoint_without_its_run_config_is_refused(
+    residual_run: Path, tmp_path: Path, where: str
+) -> None:
+    from training.policy_specs import policy_from_spec
+
+    ckpt = tmp_path / where
+    ckpt.parent.mkdir(parents=True)
+    shutil.copy(residual_run / "checkpoints" / "model_256_steps.zip", ckpt)
+    with pytest.raises(ValueError, match="a checkpoint of swarm-env train, but its run folder"):
+        policy_from_spec(f"model:{ckpt}")
+
+
+def test_a_checkpoint_with_its_config_copied_beside_it_works(
+    residual_run: Path, tmp_path: Path
+) -> None:
+    from swarm_env import flocking_v0
+    from training.policy_specs import policy_from_spec
+    from training.residual import ResidualPolicy
+
+    ckpt = tmp_path / "model_256_steps.zip"
+    shutil.copy(residual_run / "checkpoints" / "model_256_steps.zip", ckpt)
+    shutil.copy(residual_run / "config.toml", tmp_path / "config.toml")
+    policy = policy_from_spec(f"model:{ckpt}")(flocking_v0.parallel_env(n_robots=4))
+    assert isinstance(policy, ResidualPolicy)
+
+
+def test_the_config_files_of_a_checkpoint_are_its_runs(residual_run: Path) -> None:
+    # What the leaderboard's fingerprint of a model digests beside the zip.
+    from training.policy_specs import run_config_files
+
+    ckpt = residual_run / "checkpoints" / "model_256_steps.zip"
+    assert run_config_files(ckpt) == [residual_run / "config.toml"]
+    assert run_config_files(residual_run / "model.zip") == [residual_run / "config.toml"]
+
+
+def test_the_interrupted_run_message_names_a_checkpoint_that_acts_as_the_run(
+    run_copy: Path,
+) -> None:
+    from swarm_env import flocking_v0
+    from training.policy_specs import policy_from_spec
+    from training.residual import ResidualPolicy
+
+    (run_copy / "model.zip").unlink()
+    status = json.loads((run_copy / "status.json").read_text())
+    status.update(state="interrupted", checkpoint="checkpoints/model_512_steps.zip")
+    (run_copy / "status.json").write_text(json.dumps(status))
+    with pytest.raises(FileNotFoundError, match=r"evaluate (.*) or resume it") as e:
+        policy_from_spec(f"model:{run_copy}")
+    named = Path(str(e.value).split("evaluate ")[1].split(" or resume")[0])
+    policy = policy_from_spec(f"model:{named}")(flocking_v0.parallel_env(n_robots=4))
+    assert isinstance(policy, ResidualPolicy)
+
+
+# ---- class 3: a resume refuses a config.toml edited since the run started --------------------
+def _interrupted_at_512(run: Path) -> Path:
+    """Mark the run as interrupted at its last checkpoint (as a signal leaves it)."""
+    status = json.loads((run / "status.json").read_text())
+    status.update(
+        state="interrupted",
+        checkpoint="checkpoints/model_512_steps.zip",
+        checkpoint_timesteps=512,
+        timesteps=512,
+    )
+    (run / "status.json").write_text(json.dumps(status))
+    return run / "checkpoints" / "model_512_steps.zip"
+
+
+def _plan(argv: list[str]):  # type: ignore[no-untyped-def]
+    from training import train as train_cli
+
+    return train_cli.plan_resume(train_cli.build_parser().parse_args(argv))
+
+
+EDITS = [
+    ('scenario = "fig7"', 'scenario = "corridor"'),
+    ("n_robots = 4", "n_robots = 5"),
+    ("seed = 0", "seed = 3"),
+    ('base = "rules"', 'base = ""'),
+    ("[ppo]\nlearning_rate = 0.0003", "[ppo]\nlearning_rate = 0.001"),
+]
+EDIT_IDS = ["scenario", "n_robots", "seed", "residual.base", "ppo.learning_rate"]
+
+
+def test_the_status_records_the_digest_of_the_config_the_run_started_with(
+    residual_run: Path,
+) -> None:
+    from training.config import load_config
+    from training.run_folder import config_digest
+
+    status = json.loads((residual_run / "status.json").read_text())
+    assert status["config_digest"] == config_digest(load_config(residual_run / "config.toml"))
+
+
+@pytest.mark.parametrize("edit", EDITS, ids=EDIT_IDS)
+@pytest.mark.parametrize("in_place", [True, False], ids=["in-place", "branch"])
+def test_a_resume_refuses_an_edited_config(
+    run_copy: Path, edit: tuple[str, str], in_place: bool
+) -> None:
+    ckpt = (
+        _interrupted_at_512(run_copy)
+        if in_place
+        else run_copy / "checkpoints" / "model_256_steps.zip"
+    )
+    text = (run_copy / "config.toml").read_text()
+    assert edit[0] in text
+    (run_copy / "config.toml").write_text(text.replace(edit[0], edit[1]))
+    with pytest.raises(CommandError, match=r"was edited since the run started") as e:
+        _plan(["--resume", str(ckpt), "--total-timesteps=1024"])
+    message = str(e.value)
+    assert "\n" not in message
+    assert f"init_from={ckpt}" in message  # how to branch
+
+
+def test_a_resume_still_takes_the_resumable_changes(run_copy: Path) -> None:
+    ckpt = _interrupted_at_512(run_copy)
+    text = (run_copy / "config.toml").read_text()
+    # total_timesteps, as a previous in-place resume with --total-timesteps leaves it.
+    (run_copy / "config.toml").write_text(
+        text.replace("total_timesteps = 512", "total_timesteps = 768")
+    )
+    plan = _plan(["--resume", str(ckpt), "--total-timesteps=1024", "--torch-threads=1"])
+    assert plan.in_place and plan.cfg.total_timesteps == 1024
+    release(run_copy)
+
+
+def test_a_run_without_a_digest_resumes_with_a_warning(
+    run_copy: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from training.run_folder import RunRecord, config_digest
+
+    ckpt = _interrupted_at_512(run_copy)
+    status = json.loads((run_copy / "status.json").read_text())
+    del status["config_digest"]  # a run started before digests were kept
+    (run_copy / "status.json").write_text(json.dumps(status))
+    plan = _plan(["--resume", str(ckpt), "--total-timesteps=1024"])
+    assert plan.in_place
+    err = capsys.readouterr().err
+    assert "records no config digest" in err and "resuming with it as it is" in err
+    # The in-place resume records the digest from now on.
+    record = RunRecord.start(run_copy, plan.cfg, 512, ckpt, in_place=True)
+    assert record.status["config_digest"] == config_digest(plan.cfg)
+    release(run_copy)

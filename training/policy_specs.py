@@ -242,20 +242,60 @@ def _unfinished_run(run_dir: Path) -> str | None:
     return f"{where}; evaluate {path} or resume it with: {resume_command(path)}"
 
 
-def read_run_config(model_path: Path) -> dict[str, Any]:
-    """The training config saved beside a model (``config.toml`` or ``config.json``), or {}.
+CONFIG_NAMES = ("config.toml", "config.json")
+"""The names of a model's training config, in the order they are looked for."""
+_CHECKPOINT_NAME = re.compile(r"model_\d+_steps\.zip")
 
-    Raises ``ValueError`` naming the file if it cannot be read or parsed."""
-    for name in ("config.toml", "config.json"):
-        path = model_path.parent / name
-        if path.is_file():
-            try:
-                text = path.read_text(encoding="utf-8")
-                data = tomllib.loads(text) if name.endswith(".toml") else json.loads(text)
-            except (OSError, ValueError) as e:  # unreadable, not UTF-8, not TOML/JSON
-                raise ValueError(f"the run config {str(path)!r} cannot be read: {e}") from e
-            return data if isinstance(data, dict) else {}
-    return {}
+
+def is_run_checkpoint(model_path: Path) -> bool:
+    """True for a checkpoint of ``swarm-env train``: a zip in a run's ``checkpoints/`` folder,
+    or named ``model_<T>_steps.zip`` (``training.run_folder.checkpoint_path``)."""
+    return model_path.parent.name == CHECKPOINTS or bool(
+        _CHECKPOINT_NAME.fullmatch(model_path.name)
+    )
+
+
+def run_config_files(model_path: Path) -> list[Path]:
+    """The training config a model is loaded with (at most one file): ``config.toml`` or
+    ``config.json`` beside the model, else, for a checkpoint in ``RUN/checkpoints/``, its
+    run folder's (``training.run_folder.run_dir_of``). [] if there is none. The files to
+    fingerprint with the model: the config says how it acts (the algorithm, ``[residual]``).
+    """
+    folders = [model_path.parent]
+    if model_path.parent.name == CHECKPOINTS:
+        folders.append(run_dir_of(model_path))
+    for folder in folders:
+        for name in CONFIG_NAMES:
+            if (folder / name).is_file():
+                return [folder / name]
+    return []
+
+
+def read_run_config(model_path: Path) -> dict[str, Any]:
+    """The training config of a model (``run_config_files``: beside it, or its run folder's
+    for a checkpoint), or {} for a model with none.
+
+    Raises ``ValueError`` naming the file if it cannot be read or parsed, and for a
+    checkpoint of ``swarm-env train`` (``is_run_checkpoint``) that has no config: it may be
+    a residual on the rules, which would act as the bare correction without it."""
+    files = run_config_files(model_path)
+    if not files:
+        if is_run_checkpoint(model_path):
+            raise ValueError(
+                f"{str(model_path)!r} is a checkpoint of swarm-env train, but its run folder "
+                f"{str(run_dir_of(model_path))!r} has no {CONFIG_NAMES[0]} (it says how the "
+                "model acts, e.g. as a residual on the rules); keep the checkpoint in "
+                f"RUN/{CHECKPOINTS}/ beside its run's {CONFIG_NAMES[0]}, or copy that file "
+                "beside it"
+            )
+        return {}
+    path = files[0]
+    try:
+        text = path.read_text(encoding="utf-8")
+        data = tomllib.loads(text) if path.suffix == ".toml" else json.loads(text)
+    except (OSError, ValueError) as e:  # unreadable, not UTF-8, not TOML/JSON
+        raise ValueError(f"the run config {str(path)!r} cannot be read: {e}") from e
+    return data if isinstance(data, dict) else {}
 
 
 def _find_key(config: Mapping[str, Any], key: str) -> Any:
@@ -287,7 +327,10 @@ def model_policy(spec: str) -> PolicyFactory:
         raise ValueError(
             f"policy {spec!r}: stable-baselines3 is not installed (pip install '.[train]')"
         ) from e
-    config = read_run_config(path)
+    try:
+        config = read_run_config(path)
+    except ValueError as e:
+        raise ValueError(f"policy {spec!r}: {e}") from None
     algo_name = str(_find_key(config, "algo") or _find_key(config, "algorithm") or "PPO")
     algo = getattr(sb3, algo_name.upper(), None)
     if algo is None:
