@@ -18,6 +18,7 @@ Every file here is written atomically. This module imports neither torch nor SB3
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import os
@@ -48,6 +49,35 @@ RUN_FILES = (
     "rllib_model",
     "progress.jsonl",
 )
+
+# Keys a resumed run may change; any other change would make it a different experiment.
+# output_dir and run_name only say where the new branch goes.
+RESUMABLE_CHANGES = (
+    "total_timesteps",
+    "checkpoint_every",
+    "torch_threads",
+    "progress_bar",
+    "log_interval",
+    "verbose",
+    "output_dir",
+    "run_name",
+)
+# Keys of the [rllib] table a resumed run may change: how many env runners sample is where
+# the run goes, not what it learns.
+RESUMABLE_RLLIB_CHANGES = ("num_env_runners",)
+
+
+def config_digest(cfg: TrainConfig) -> str:
+    """``sha256:HEX`` of what a run is: its config without the keys a resume may change
+    (``RESUMABLE_CHANGES``). ``status.json`` keeps the digest of the config a run started
+    with, so that a resume finds an edited ``config.toml`` (``check_config_digest``)."""
+    data = cfg.to_dict()
+    for key in RESUMABLE_CHANGES:
+        data.pop(key, None)
+    for key in RESUMABLE_RLLIB_CHANGES:
+        data["rllib"].pop(key, None)
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return "sha256:" + hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def now() -> str:
@@ -110,7 +140,8 @@ class RunRecord:
     relative to the run folder), ``model`` (``model.zip`` once finished), ``resumed_from``
     (the checkpoint a branch started from), ``signal`` and ``resume_command`` (when
     interrupted), ``error`` (when failed), ``sessions`` (one entry per process that trained
-    the run: its start and end timesteps and how it ended), ``pid`` and ``updated``.
+    the run: its start and end timesteps and how it ended), ``config_digest`` (of the config
+    the run started with, ``config_digest``), ``pid`` and ``updated``.
     """
 
     def __init__(self, run_dir: Path, status: dict[str, Any]) -> None:
@@ -136,8 +167,12 @@ class RunRecord:
             "error": None,
             "pid": None,
             "updated": None,
+            "config_digest": config_digest(cfg),
             "sessions": [],
         }
+        # A run from before digests were kept gets one when it is resumed in place (the
+        # resume warned that its config.toml could not be checked).
+        status.setdefault("config_digest", config_digest(cfg))
         status.update(
             state="running",
             total_timesteps=cfg.total_timesteps,

@@ -71,29 +71,18 @@ from training.checkpoints import read_checkpoint
 from training.config import ConfigError, TrainConfig, load_config
 from training.run_folder import (
     CONFIG_FILE,
+    RESUMABLE_CHANGES,
+    RESUMABLE_RLLIB_CHANGES,
+    STATUS_FILE,
     choose_run_dir,
     claim_in_place,
+    config_digest,
     read_status,
     run_dir_of,
 )
 from training.signals import STOP_SIGNALS, SignalStop, TrainingInterrupted
 from training.trainer import train
 
-# Keys a resumed run may change; any other change would make it a different experiment.
-# output_dir and run_name only say where the new branch goes.
-RESUMABLE_CHANGES = (
-    "total_timesteps",
-    "checkpoint_every",
-    "torch_threads",
-    "progress_bar",
-    "log_interval",
-    "verbose",
-    "output_dir",
-    "run_name",
-)
-# Keys of the [rllib] table a resumed run may change: how many env runners sample is where
-# the run goes, not what it learns.
-RESUMABLE_RLLIB_CHANGES = ("num_env_runners",)
 # The flags that apply to --backend rllib only.
 RLLIB_FLAGS = {
     "num_env_runners": "--num-env-runners",
@@ -288,6 +277,7 @@ def _resumed_config(checkpoint: Path, args: argparse.Namespace) -> tuple[TrainCo
         saved = load_config(saved_path)
     except ConfigError as e:
         raise CommandError(str(e)) from None
+    check_started_config(checkpoint, saved_path, saved)
     cfg = _load(saved_path, args)
     changed = [
         f.name
@@ -314,6 +304,37 @@ def _resumed_config(checkpoint: Path, args: argparse.Namespace) -> tuple[TrainCo
             f"but its run's {CONFIG_FILE} says backend = {saved.backend!r}"
         )
     return saved, cfg
+
+
+def check_started_config(checkpoint: Path, saved_path: Path, saved: TrainConfig) -> None:
+    """``CommandError`` if the run's ``config.toml`` is not the config the run started with
+    (its digest in ``status.json``, ``training.run_folder.config_digest``): a resume would
+    train a different experiment under the old one's name. A run whose ``status.json``
+    records no digest (one started before digests were kept) is resumed with a warning:
+    there is nothing to check its config against."""
+    status = read_status(saved_path.parent) or {}
+    recorded = status.get("config_digest")
+    if not isinstance(recorded, str):
+        print(
+            f"swarm-env train: warning: --resume {checkpoint}: its run's {STATUS_FILE} records "
+            f"no config digest (a run from before they were kept), so {saved_path} cannot be "
+            "checked against the config the run started with; resuming with it as it is",
+            file=sys.stderr,
+        )
+        return
+    if recorded == config_digest(saved):
+        return
+    if saved.backend == "sb3":
+        how = f"swarm-env train --config {shlex.quote(str(saved_path))} --set " + shlex.quote(
+            f"init_from={checkpoint}"
+        )
+    else:
+        how = f"swarm-env train --config {shlex.quote(str(saved_path))}"
+    raise CommandError(
+        f"--resume {checkpoint}: {saved_path} was edited since the run started (it does not "
+        f"match the config_digest in {STATUS_FILE}); a resume continues the run as it "
+        f"started, so put the file back, or train the edited config as a new run: {how}"
+    )
 
 
 def checkpoint_timesteps(path: Path) -> int:
