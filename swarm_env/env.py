@@ -10,6 +10,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from swarm_env import metrics as metrics_lib
+from swarm_env.checks import as_choice
 from swarm_env.inputs import as_actions, reset_options
 from swarm_env.params import FlockingParams, params_table
 from swarm_env.rewards import TERMS
@@ -34,12 +35,19 @@ INFO_KEYS = (
 )
 assert INFO_KEYS == TERMS, "FlockingEnv._infos must list rewards.TERMS in order"
 
+# The env's ``goal`` keyword: "point" keeps the scenario's light source as it is (a point
+# if the scenario has a ``goal_point``), "direction" puts it at infinity along the
+# scenario's axis (``Scenario.at_infinity``).
+GOALS = ("point", "direction")
+
 
 class FlockingEnv(ParallelEnv):
     """Adaptive flocking of a robot swarm (Lee & Chong, IEICE Trans. Commun. 2008).
 
     N point robots with a limited sensing radius SB, no IDs and no shared frame flock toward
-    a far goal seen as a direction G, past polygon obstacles (static or moving). Each robot is
+    a light source, past polygon obstacles (static or moving): a point (the scenario's
+    ``goal_point``), seen by each robot as its own direction G_i, or a source at infinity
+    seen by every robot as one direction G (``goal="direction"``). Each robot is
     one agent (``"robot_0"`` ... ``"robot_{N-1}"``; the names exist for the API only and are
     never observed). All agents act at once (a ParallelEnv); the agent set stays fixed for the
     whole episode, unless robots fail (``failure_rate``, see Robustness).
@@ -56,14 +64,15 @@ class FlockingEnv(ParallelEnv):
     With ``activation="asynchronous"`` an inactive robot's action is ignored for that step.
 
     ## Observation Space
-    ``Box(float32, (2 + 3K + L,))`` per robot, in the robot's own frame (x axis along G with
-    ``frame="goal"``, a random per-robot angle with ``frame="random"``); lengths in world
+    ``Box(float32, (2 + 3K + L,))`` per robot, in the robot's own frame (x axis along the
+    scenario's axis G with ``frame="goal"``, a random per-robot angle with
+    ``frame="random"``); lengths in world
     units. Named slices: ``env.unwrapped.layout`` (``goal``, ``neighbors``,
     ``neighbor_mask``, ``lidar``).
 
     | index       | content                                                       | range     |
     |-------------|---------------------------------------------------------------|-----------|
-    | 0 – 1       | goal direction G, unit vector                                 | [-1, 1]   |
+    | 0 – 1       | the robot's goal direction G_i, unit vector (G at infinity)   | [-1, 1]   |
     | 2 – 2K+1    | (x, y) of the K nearest robots within SB, nearest first; 0 if | [-SB, SB] |
     |             | the slot is empty                                             |           |
     | 2K+2 – 3K+1 | neighbour mask: 1 where the slot holds a robot                | {0, 1}    |
@@ -73,16 +82,21 @@ class FlockingEnv(ParallelEnv):
     With ``sensing_radius_spread`` s > 0 the bound SB of the table is SB·(1 + s)
     (``params.sensing_radius_max``), and each robot's own radius SB_i limits its slots.
 
+    G_i = unit(goal_point − p_i), world frame, for a light source at a point; the scenario's
+    axis G for every robot when the source is at infinity. The layout is the same either
+    way (docs/goal.md).
+
     Defaults K = 16, L = 32 (obs size 82). ``state()`` is the global state for centralised
-    critics: robot positions in the world frame (2N), G (2) and the current obstacle
-    vertices, float32 (``state_space``).
+    critics: robot positions in the world frame (2N), the axis G (2) and the current
+    obstacle vertices, float32 (``state_space``).
 
     ## Rewards
     Per robot and step, the sum of weighted terms (weights ``reward_weights``), each reported
     in ``infos[agent]`` under its name (see ``swarm_env.rewards``):
     ``distance_matrix`` (Distance Matrix of paper eq. 1 over the robot and its two nearest
     visible robots, each pair error capped at d_u², in [-3w, 0]), ``goal_progress``
-    (displacement along G / max_step), ``obstacle_contact``, ``safety`` (nearest robot closer
+    (displacement along the robot's sensed G_i / max_step), ``obstacle_contact``, ``safety``
+    (nearest robot closer
     than ``safety_distance``), ``isolation`` (no robot within SB) and ``swarm`` (outside the
     world's largest swarm; weight 0 by default). ``reset()``'s infos
     carry the same keys, each term 0.0 and ``contact`` False: no step, no reward yet.
@@ -131,6 +145,12 @@ class FlockingEnv(ParallelEnv):
       ``state()`` still hold all N robots.
 
     ## Arguments
+    ``goal``: ``"point"`` (default: the scenario's light source as it is, a point when the
+    scenario has a ``goal_point``) or ``"direction"`` (the light source at infinity along
+    the scenario's axis: ``Scenario.at_infinity()``, so every robot senses one G). It is
+    handled here, before the parameters are built: ``params.scenario`` is the scenario the
+    world runs. A bad value raises ``ValueError`` with the closest name.
+
     Every field of ``swarm_env.params.FlockingParams`` as a keyword. A bad value raises
     ``ValueError`` naming it, an unknown keyword ``TypeError``. The table is generated from
     the fields (``swarm_env.params.params_table``), as are the README's and
@@ -149,8 +169,13 @@ class FlockingEnv(ParallelEnv):
         "is_parallelizable": True,
     }
 
-    def __init__(self, **kwargs: Any) -> None:
-        self.params = FlockingParams.from_kwargs(**kwargs)
+    def __init__(self, *, goal: str = "point", **kwargs: Any) -> None:
+        self.goal = as_choice("goal", goal, GOALS)
+        params = FlockingParams.from_kwargs(**kwargs)
+        if self.goal == "direction" and params.scenario.goal_point is not None:
+            # The scenario as the caller named or gave it, its light source at infinity.
+            params = params.replace(scenario=params.scenario.at_infinity())
+        self.params = params
         self.render_mode = self.params.render_mode
         self.layout = self.params.layout
         self.world = FlockingWorld(self.params)
@@ -335,7 +360,23 @@ class FlockingEnv(ParallelEnv):
 
     @property
     def goal_dir(self) -> np.ndarray:
+        """The scenario's axis G (2,), world frame: the goal line's normal, the direction of
+        the metrics ``goal_progress`` and ``arrival_fraction``; with the light source at
+        infinity also what every robot senses. A copy."""
         return self.world.goal_dir.copy()
+
+    @property
+    def goal_point(self) -> np.ndarray | None:
+        """The light source (2,), world frame, or None when it is at infinity; a copy."""
+        point = self.world.goal_point
+        return None if point is None else point.copy()
+
+    @property
+    def goal_directions(self) -> np.ndarray:
+        """(N, 2) world frame: each robot's unit direction to the light source now (every row
+        ``goal_dir`` when the source is at infinity); a new array. RuntimeError before
+        ``reset()``."""
+        return self.world.goal_directions()
 
     @property
     def t(self) -> int:
@@ -395,6 +436,7 @@ class FlockingEnv(ParallelEnv):
             positions=w.positions.copy(),
             polygons=w.field.polygons,
             goal_dir=w.goal_dir.copy(),
+            goal_point=None if w.goal_point is None else w.goal_point.copy(),
             bounds=bounds,
             d_u=self.params.d_u,
             link_tolerance=self.params.du_tolerance,

@@ -15,7 +15,9 @@ pygame (the human window) and imageio / imageio-ffmpeg (GIF / MP4) are optional 
 the package and are imported only inside the functions that need them.
 
 Layers, bottom to top: background, obstacles, the sensing circle of robot 0, the dashed goal
-line, lattice links, robots, then the overlays (goal arrow with its label, caption).
+line, lattice links, robots, the light source (a star where it lies in the frame, else an
+arrow at the frame's edge pointing to it), then the overlays (goal arrow with its label,
+caption).
 """
 
 from __future__ import annotations
@@ -41,6 +43,8 @@ LINK_COLOR = (150, 175, 200)
 OBSTACLE_COLOR = (150, 150, 150)
 OBSTACLE_OUTLINE = (90, 90, 90)
 GOAL_COLOR = (44, 160, 44)  # goal arrow and dashed goal line
+LIGHT_COLOR = (230, 170, 0)  # the light source (goal point) and its edge arrow
+LIGHT_OUTLINE = (120, 80, 0)
 SENSING_COLOR = (215, 215, 235)
 TEXT_COLOR = (0, 0, 0)
 # Label colours for ``RenderSpec.colors``: matplotlib's tab10 without its grey, which would
@@ -74,8 +78,8 @@ class RenderSpec:
     Attributes:
         positions: ``(N, 2)`` robot positions in the world frame (N may be 0).
         polygons: current obstacle vertices, each an ``(M, 2)`` array (M >= 3 to be drawn).
-        goal_dir: ``(2,)`` goal direction G (paper §5); normalised here, so any non-zero
-            vector works. Drawn as an arrow in the top-right corner labelled "goal".
+        goal_dir: ``(2,)`` the scenario's goal axis G (paper §5); normalised here, so any
+            non-zero vector works. Drawn as an arrow in the top-right corner labelled "goal".
         bounds: ``(xmin, xmax, ymin, ymax)`` of the world area to draw; a pixel margin is
             added around it and the aspect ratio is kept (see :func:`world_bounds`).
         d_u: the uniform distance d_u (paper §2): sets robot size and which links are drawn.
@@ -86,6 +90,9 @@ class RenderSpec:
             :data:`PALETTE` modulo its length; None draws every robot in ``ROBOT_COLOR``.
         caption: text drawn top-left, e.g. ``"t = 12.3 s   swarms: 2"``.
         sensing_radius: if given, the sensing boundary SB of robot 0 is drawn faintly.
+        goal_point: ``(2,)`` the light source (a point goal), or None (at infinity). Drawn
+            as a star with a dark outline when it lies in the frame, else as an arrow on the
+            frame's edge pointing to it.
     """
 
     positions: np.ndarray
@@ -98,6 +105,7 @@ class RenderSpec:
     colors: np.ndarray | None = None
     caption: str = ""
     sensing_radius: float | None = None
+    goal_point: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -324,6 +332,10 @@ def _validate(spec: RenderSpec) -> tuple[np.ndarray, np.ndarray | None, np.ndarr
     goal = np.asarray(spec.goal_dir, dtype=np.float64)
     if goal.shape != (2,):
         raise ValueError(f"goal_dir must have shape (2,), got {goal.shape}")
+    if spec.goal_point is not None:
+        point = np.asarray(spec.goal_point, dtype=np.float64)
+        if point.shape != (2,) or not np.isfinite(point).all():
+            raise ValueError(f"goal_point must be two finite numbers, got {spec.goal_point!r}")
     if not (math.isfinite(spec.d_u) and spec.d_u > 0):
         raise ValueError(f"d_u must be a finite number > 0, got {spec.d_u!r}")
     if not (math.isfinite(spec.link_tolerance) and 0 <= spec.link_tolerance < 1):
@@ -336,7 +348,9 @@ def render_frame(spec: RenderSpec, size: tuple[int, int] = (640, 640)) -> np.nda
 
     Robots are filled discs of radius 0.15·d_u (at least 2 px) in their label colour, links
     thin lines between robots at about d_u, obstacles filled grey polygons, the goal line
-    dashed, the goal direction an arrow in the top-right corner, the caption top-left. The
+    dashed, the light source (``spec.goal_point``) a star, or an arrow on the frame's edge
+    toward it when it lies outside, the goal axis an arrow in the top-right corner, the
+    caption top-left. The
     world area ``spec.bounds`` is fitted into the frame inside a margin of 5 % of the frame's
     shorter side, aspect ratio kept, world y pointing up. Non-finite positions are skipped.
     The same spec always gives the same frame.
@@ -410,8 +424,10 @@ def render_frame(spec: RenderSpec, size: tuple[int, int] = (640, 640)) -> np.nda
         iy = np.floor(clipped[:, 1]).astype(np.intp)
         _stamp(image, ix, iy, _disc_offsets(radius), colors)
 
-    # -- overlays: goal arrow with label, caption -------------------------------------------
-    # Drawn by PIL on small corner crops only, so no full-frame conversion is needed.
+    # -- overlays: light source, goal arrow with label, caption -----------------------------
+    # Drawn by PIL on small crops only, so no full-frame conversion is needed.
+    if spec.goal_point is not None:
+        _draw_light_source(image, transform(np.asarray(spec.goal_point, dtype=np.float64)))
     font = _font()
     if unit_goal is not None:
         _draw_goal_arrow(image, font, unit_goal)
@@ -448,6 +464,73 @@ def _draw_caption(image: np.ndarray, font: Any, caption: str) -> None:
         draw.multiline_text((4 - x0, 4 - y0), caption, fill=TEXT_COLOR, font=font)
 
     _draw_on_crop(image, (0, 0, math.ceil(right) + 3, math.ceil(bottom) + 3), paint)
+
+
+def _star(centre: np.ndarray, outer: float) -> list[float]:
+    """The vertices of a five-pointed star about pixel ``centre``, one point up, flat."""
+    k = np.arange(10)
+    radius = np.where(k % 2 == 0, outer, 0.45 * outer)
+    angle = -0.5 * np.pi + k * (np.pi / 5)
+    pts = np.column_stack([centre[0] + radius * np.cos(angle), centre[1] + radius * np.sin(angle)])
+    return pts.ravel().tolist()
+
+
+def _draw_light_source(image: np.ndarray, pixel: np.ndarray) -> None:
+    """The light source at continuous ``pixel`` (x, y): a star when it lies in the frame;
+    otherwise an arrow just inside the frame's edge, on the line from the frame's centre to
+    the source, pointing at it."""
+    height, width = image.shape[:2]
+    size = max(6.0, 0.025 * min(width, height))
+    inset = size + 2.0
+    inside = inset <= pixel[0] <= width - inset and inset <= pixel[1] <= height - inset
+    if inside:
+        verts = _star(pixel, size)
+
+        def paint(draw: Any, x0: int, y0: int) -> None:
+            shifted = [v - (x0 if k % 2 == 0 else y0) for k, v in enumerate(verts)]
+            draw.polygon(shifted, fill=LIGHT_COLOR, outline=LIGHT_OUTLINE)
+
+        box = (
+            math.floor(pixel[0] - size - 1),
+            math.floor(pixel[1] - size - 1),
+            math.ceil(pixel[0] + size + 2),
+            math.ceil(pixel[1] + size + 2),
+        )
+        _draw_on_crop(image, box, paint)
+        return
+    centre = np.array([0.5 * width, 0.5 * height])
+    d = pixel - centre
+    norm = float(np.hypot(d[0], d[1]))
+    if not math.isfinite(norm) or norm == 0.0:
+        return
+    d = d / norm
+    # Where the ray from the centre leaves the frame shrunk by ``inset``: the arrow's tip.
+    half = np.array([0.5 * width - inset, 0.5 * height - inset])
+    with np.errstate(divide="ignore"):
+        reach = float(np.min(np.where(d != 0, half / np.abs(d), np.inf)))
+    tip = centre + reach * d
+    length = 2.5 * size
+    n = np.array([-d[1], d[0]])
+    base = tip - 0.6 * length * d
+    tail = tip - length * d
+    head = [*tip, *(base + 0.45 * length * n), *(base - 0.45 * length * n)]
+    lo = np.minimum.reduce([tip, tail, base + 0.45 * length * n, base - 0.45 * length * n])
+    hi = np.maximum.reduce([tip, tail, base + 0.45 * length * n, base - 0.45 * length * n])
+    box = (math.floor(lo[0]) - 2, math.floor(lo[1]) - 2, math.ceil(hi[0]) + 3, math.ceil(hi[1]) + 3)
+    line_width = max(2, round(size / 3))
+
+    def paint_arrow(draw: Any, x0: int, y0: int) -> None:
+        shift = [x0, y0]
+        draw.line(
+            (tail[0] - x0, tail[1] - y0, base[0] - x0, base[1] - y0),
+            fill=LIGHT_OUTLINE,
+            width=line_width,
+        )
+        draw.polygon(
+            [v - shift[k % 2] for k, v in enumerate(head)], fill=LIGHT_COLOR, outline=LIGHT_OUTLINE
+        )
+
+    _draw_on_crop(image, box, paint_arrow)
 
 
 def _draw_goal_arrow(image: np.ndarray, font: Any, goal: np.ndarray) -> None:

@@ -10,11 +10,16 @@ same rule defines the ``distance_matrix_error`` metric, so a perfect lattice sco
 |-------------------|------------------------------------------------------------------------|
 | distance_matrix   | -w · Σ over the 3 pairs (m,n) of T_i of min((dist - d_u)², d_u²) / d_u² |
 |                   |   (a missing neighbour counts as the cap d_u² for its pairs), in [-3w, 0] |
-| goal_progress     | +w · (Δp · G) / max_step, in [-w, w] (the displacement actually made)   |
+| goal_progress     | +w · (Δp · G_i) / max_step, in [-w, w] (the displacement actually made) |
 | obstacle_contact  | -w if the robot's move was cut by, or it was pushed by, an obstacle     |
 | safety            | -w if its nearest robot is closer than ``safety_distance``              |
 | isolation         | -w if it sees no robot within SB                                       |
 | swarm             | -w if it is not in the largest swarm of its world (default w = 0: off) |
+
+G_i is the goal direction robot i sensed (in the observation it acted on, before its move):
+the scenario's one direction G when the light source is at infinity, or its own
+unit(goal_point − p_i) when the source is a point (``sensing.goal_directions``), so the
+term pays the move toward the light source as the robot saw it.
 
 ``swarm`` reads the world, not the robot's observation: a swarm is a connected component
 of the link graph (robots within ``link_distance`` = (1+√3)/2 d_u, ``metrics.
@@ -74,16 +79,22 @@ def reward_terms(
     alive: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Every weighted reward term, each an (N,) float array, for the state after a step.
-    ``alive`` (N,) bool marks the robots that have not failed (None: all)."""
+    ``goal_dir`` is the one (2,) direction of a light source at infinity or each robot's
+    own (N, 2) (see the module doc). ``alive`` (N,) bool marks the robots that have not
+    failed (None: all)."""
     w = params.reward_weights
     d_u = params.d_u
     cap = d_u * d_u
     # fmin takes the cap where a pair is missing (NaN) as well as where it is larger.
     errors = np.fmin(triangle_pair_errors(neighbors, d_u), cap)
     nearest = neighbors.distance[:, 0]
+    if goal_dir.ndim == 1:
+        along = displacement @ goal_dir
+    else:  # each robot's own direction: the row-wise dot product
+        along = displacement[:, 0] * goal_dir[:, 0] + displacement[:, 1] * goal_dir[:, 1]
     return {
         "distance_matrix": -w.distance_matrix * errors.sum(axis=1) / cap,
-        "goal_progress": w.goal_progress * (displacement @ goal_dir) / params.max_step,
+        "goal_progress": w.goal_progress * along / params.max_step,
         "obstacle_contact": -w.obstacle_contact * contacts.astype(float),
         "safety": -w.safety * (nearest < params.safety_distance),
         "isolation": -w.isolation * (~neighbors.valid[:, 0]),

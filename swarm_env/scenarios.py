@@ -1,12 +1,17 @@
-"""Scenarios: obstacles, start region, goal direction and goal line of a flocking task.
+"""Scenarios: obstacles, start region, goal (light source and axis) and goal line of a task.
 
 A ``Scenario`` is a plain frozen object in world units; the named ones are built by
 ``get_scenario(name, d_u)`` in units of d_u, so ``parallel_env(scenario="fig7", d_u=2)`` is
 fig7 scaled by 2. Users may pass their own ``Scenario`` to ``parallel_env(scenario=...)``: it
 is used as given, whatever ``d_u`` (``Scenario.scaled(d_u)`` scales one explicitly).
 
-The goal (paper §5) is a far light source seen as a direction G; ``goal_offset`` places a goal
-line {p : p·G = goal_offset} used to measure arrival.
+The goal (paper §5) is a stationary light source. With ``goal_point`` set it is a point,
+and each robot i senses its own direction G_i = unit(goal_point − p_i), so robots far apart
+see different directions. With ``goal_point`` None the source is at infinity and every
+robot senses the same direction ``goal_dir``. Either way ``goal_dir`` is the scenario's
+axis G: the goal line {p : p·G = goal_offset}, the metrics ``goal_progress`` and
+``arrival_fraction``, the ``frame="goal"`` orientation and the world's ``state()`` use it,
+never G_i. See docs/goal.md.
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -22,6 +27,11 @@ from swarm_env.checks import as_float, as_pair, did_you_mean, real_array
 from swarm_env.obstacles import Obstacle, ObstacleField, Patrol
 
 Box = tuple[float, float, float, float]
+
+# The named scenarios put their light source on their axis, this many d_u beyond the goal
+# line: goal_point = goal_dir·(goal_offset + LIGHT_SOURCE_BEYOND_GOAL_LINE·d_u). The one
+# place the distance is set (docs/goal.md).
+LIGHT_SOURCE_BEYOND_GOAL_LINE = 10.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -34,10 +44,19 @@ class Scenario:
         start_center: centre of the start region (world frame).
         start_area_per_robot: the start region is a square of side sqrt(N * this), so the
             initial density does not depend on N.
-        goal_dir: the goal direction G (normalised on construction).
+        goal_dir: the scenario's axis G (normalised on construction): the direction of
+            the goal line's normal, of the metrics ``goal_progress`` and
+            ``arrival_fraction``, of the ``frame="goal"`` orientation and of ``state()``;
+            and, when ``goal_point`` is None, the direction every robot senses (the light
+            source at infinity).
         goal_offset: the goal line is {p : p·G = goal_offset}.
         bounds: xmin, xmax, ymin, ymax of the area to draw (None: fit robots and obstacles).
         min_start_spacing: start positions are at least this far apart (distinct robots).
+        description: a sentence for logs and docs (not compared).
+        goal_point: the light source as a point (world frame), or None (at infinity along
+            ``goal_dir``). When set, each robot i senses G_i = unit(goal_point − p_i) (a
+            robot within 1e-9·d_u of the point senses ``goal_dir``), and the reward's
+            ``goal_progress`` pays the move along G_i. ``at_infinity()`` drops it.
     """
 
     name: str
@@ -49,6 +68,7 @@ class Scenario:
     bounds: Box | None = None
     min_start_spacing: float = 0.3
     description: str = field(default="", compare=False)
+    goal_point: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -79,11 +99,40 @@ class Scenario:
         put(self, "goal_offset", as_float(where + "goal_offset", self.goal_offset))
         if self.bounds is not None:
             put(self, "bounds", _as_box(where + "bounds", self.bounds))
+        if self.goal_point is not None:
+            put(self, "goal_point", as_pair(f"{where}goal_point", self.goal_point))
 
     @property
     def goal(self) -> np.ndarray:
-        """G as a (2,) float64 array."""
+        """The axis G as a (2,) float64 array."""
         return np.array(self.goal_dir)
+
+    @property
+    def light_source(self) -> np.ndarray | None:
+        """``goal_point`` as a (2,) float64 array, or None (the source at infinity)."""
+        return None if self.goal_point is None else np.array(self.goal_point)
+
+    def at_infinity(self) -> Scenario:
+        """The same scenario with its light source at infinity along ``goal_dir``
+        (``goal_point`` None): every robot senses the one direction G, as before goal
+        points existed."""
+        return self.with_goal_point(None)
+
+    def with_goal_point(self, point: Sequence[float] | np.ndarray | None) -> Scenario:
+        """The same scenario with ``goal_point`` = ``point`` (world frame; None: at
+        infinity), validated again."""
+        return Scenario(
+            name=self.name,
+            obstacles=self.obstacles,
+            start_center=self.start_center,
+            start_area_per_robot=self.start_area_per_robot,
+            goal_dir=self.goal_dir,
+            goal_offset=self.goal_offset,
+            bounds=self.bounds,
+            min_start_spacing=self.min_start_spacing,
+            description=self.description,
+            goal_point=cast("tuple[float, float] | None", point),  # validated by as_pair
+        )
 
     def start_box(self, n_robots: int) -> Box:
         """The square start region for ``n_robots``: xmin, xmax, ymin, ymax."""
@@ -93,9 +142,12 @@ class Scenario:
 
     def extent(self, n_robots: int) -> float:
         """The largest |coordinate| of the task with ``n_robots``: over the obstacles (at
-        both ends of their patrols), the start box, the goal line's offset and ``bounds``."""
+        both ends of their patrols), the start box, the goal line's offset, the goal point
+        and ``bounds``."""
         values = [abs(v) for v in self.start_box(n_robots)]
         values.append(abs(self.goal_offset))
+        if self.goal_point is not None:
+            values += [abs(v) for v in self.goal_point]
         if self.bounds is not None:
             values += [abs(v) for v in self.bounds]
         for ob in self.obstacles:
@@ -107,7 +159,7 @@ class Scenario:
     def scaled(self, factor: float) -> Scenario:
         """The same task with every length multiplied by ``factor`` > 0: obstacles and their
         patrols (speed included), start centre and spacing, start area (by factor²), goal
-        offset and bounds. ``get_scenario(name, d_u)`` equals
+        offset, goal point and bounds. ``get_scenario(name, d_u)`` equals
         ``get_scenario(name).scaled(d_u)``."""
         s = as_float("factor", factor, gt=0)
         obstacles = []
@@ -129,14 +181,16 @@ class Scenario:
             bounds=None if self.bounds is None else _box_times(self.bounds, s),
             min_start_spacing=self.min_start_spacing * s,
             description=self.description,
+            goal_point=None if self.goal_point is None else _pair_times(self.goal_point, s),
         )
 
     def transformed(self, angle: float = 0.0, offset: Sequence[float] = (0.0, 0.0)) -> Scenario:
         """The same task rotated by ``angle`` (radians, about the origin) and then translated.
 
-        Used to check that the world and the controller have no preferred frame. The start
-        region stays a square aligned with the axes (its centre is moved), so only start
-        positions passed explicitly are transformed exactly.
+        Used to check that the world and the controller have no preferred frame. The goal
+        point is moved like a position, the axis G is rotated. The start region stays a
+        square aligned with the axes (its centre is moved), so only start positions passed
+        explicitly are transformed exactly.
         """
         c, s = math.cos(angle), math.sin(angle)
         rot = np.array([[c, -s], [s, c]])
@@ -157,6 +211,10 @@ class Scenario:
             obstacles.append(Obstacle(tf(ob.vertices), motion))
         g = tf(np.array(self.goal_dir)) - off
         center = tf(np.array(self.start_center))
+        point = None
+        if self.goal_point is not None:
+            q = tf(np.array(self.goal_point))
+            point = (float(q[0]), float(q[1]))
         # p·G' = (R p + o)·(R G) = p·G + o·RG, so the goal line moves by o·G'.
         return Scenario(
             name=self.name,
@@ -168,6 +226,7 @@ class Scenario:
             bounds=None,
             min_start_spacing=self.min_start_spacing,
             description=self.description,
+            goal_point=point,
         )
 
     def _key(self) -> tuple[Any, ...]:
@@ -180,6 +239,7 @@ class Scenario:
             self.goal_offset,
             self.bounds,
             self.min_start_spacing,
+            self.goal_point,
         )
 
     def __eq__(self, other: object) -> bool:
@@ -204,6 +264,7 @@ class Scenario:
                 self.bounds,
                 self.min_start_spacing,
                 self.description,
+                self.goal_point,
             ),
         )
 
@@ -223,6 +284,10 @@ def _as_box(name: str, value: object) -> Box:
 
 def _box_times(box: Box, s: float) -> Box:
     return (box[0] * s, box[1] * s, box[2] * s, box[3] * s)
+
+
+def _pair_times(pair: tuple[float, float], s: float) -> tuple[float, float]:
+    return (pair[0] * s, pair[1] * s)
 
 
 def _poly(points: Sequence[tuple[float, float]], s: float = 1.0) -> Obstacle:

@@ -1,4 +1,8 @@
-"""What each robot perceives: its K nearest robots within SB, the goal direction, and lidar.
+"""What each robot perceives: its K nearest robots within SB, its goal direction, and lidar.
+
+The goal direction is the light source's (paper §5): one direction G for every robot when
+the source is at infinity, or each robot's own G_i = unit(goal_point − p_i) when the
+scenario's light source is a point (``goal_directions``; docs/goal.md).
 
 Everything is vectorised over robots. Neighbour search is dense numpy for small swarms and
 ``scipy.spatial.cKDTree`` above ``DENSE_MAX`` robots (measured crossover, docs/performance.md);
@@ -146,6 +150,23 @@ def _nearest_masked(
     return Neighbors(index, dist, np.isfinite(dist))
 
 
+def goal_directions(
+    positions: np.ndarray, goal_point: np.ndarray, goal_dir: np.ndarray, tiny: float
+) -> np.ndarray:
+    """Each robot's unit direction to the light source at ``goal_point`` (2,), as an (N, 2)
+    float64 array in the world frame: G_i = (goal_point − p_i)/|goal_point − p_i|. A robot
+    within ``tiny`` (the world uses 1e-9·d_u) of the point, where the direction is
+    undefined, gets ``goal_dir`` (the scenario's axis). Vectorised over robots."""
+    d = goal_point - positions  # a new (N, 2) array
+    r = np.hypot(d[:, 0], d[:, 1])
+    near = r <= tiny
+    if near.any():
+        d[near] = goal_dir
+        r[near] = 1.0
+    d /= r[:, None]
+    return d
+
+
 def to_frame(
     x: np.ndarray | float, y: np.ndarray | float, cos: np.ndarray, sin: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -171,6 +192,9 @@ def observe(
     """Every robot's observation, (N, obs_dim) float32, laid out as ``params.layout``.
 
     ``frame_angles[i]`` is the direction of robot i's x axis in the world frame.
+    ``goal_dir`` (world frame, unit) is either one (2,) direction that every robot senses
+    (a light source at infinity) or (N, 2), each robot's own (``goal_directions``); the
+    observation's goal slot holds it in the robot's frame.
     ``ray_directions`` (``lidar_directions``) may be passed when the frames have not changed.
     ``radii`` (N,) are the robots' own sensing radii (default: SB for all), ``visible`` (N,)
     bool the robots that can be sensed (default: all). With ``rng`` and a nonzero
@@ -186,7 +210,13 @@ def observe(
     cos, sin = np.cos(frame_angles), np.sin(frame_angles)
     obs = np.empty((n, layout.size), dtype=np.float32)
 
-    obs[:, 0], obs[:, 1] = to_frame(float(goal_dir[0]), float(goal_dir[1]), cos, sin)
+    goal_dir = np.asarray(goal_dir)
+    if goal_dir.shape == (2,):
+        obs[:, 0], obs[:, 1] = to_frame(float(goal_dir[0]), float(goal_dir[1]), cos, sin)
+    elif goal_dir.shape == (n, 2):
+        obs[:, 0], obs[:, 1] = to_frame(goal_dir[:, 0], goal_dir[:, 1], cos, sin)
+    else:
+        raise ValueError(f"goal_dir must have shape (2,) or ({n}, 2), got {goal_dir.shape}")
 
     # Offsets to the neighbours, world frame; index N (unused slot) reads a dummy row.
     padded = np.concatenate([positions, np.zeros((1, 2))])

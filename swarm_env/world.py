@@ -13,7 +13,11 @@ One step, in order:
    beyond the nearest boundary point (a contact).
 4. Each robot moves along its displacement; a move that would cross an obstacle boundary is
    cut ``margin`` before it (a contact). So no robot ever ends a step inside an obstacle.
-5. Observations and reward terms are computed for the new state.
+5. Observations and reward terms are computed for the new state. Each robot senses its
+   goal direction: the scenario's one G when its light source is at infinity, or its own
+   G_i = unit(goal_point − p_i) when the source is a point (recomputed every step from the
+   positions); the reward's ``goal_progress`` pays the move along the G_i the robot sensed
+   before it moved.
 6. The episode is truncated after ``max_cycles`` steps; the world then refuses to step until
    it is reset.
 
@@ -49,7 +53,7 @@ from swarm_env import inputs, rewards
 from swarm_env.obstacles import ObstacleField
 from swarm_env.params import FlockingParams
 from swarm_env.scenarios import sample_start_positions
-from swarm_env.sensing import Neighbors, lidar_directions, observe, to_frame
+from swarm_env.sensing import Neighbors, goal_directions, lidar_directions, observe, to_frame
 
 
 @dataclass
@@ -86,12 +90,20 @@ class ResetPlan:
 
 
 class FlockingWorld:
-    """The world's state and dynamics. See the module docstring for one step."""
+    """The world's state and dynamics. See the module docstring for one step.
+
+    ``goal_dir`` (2,) is the scenario's axis G (goal line, metrics, ``frame="goal"``,
+    ``state()``); ``goal_point`` (2,) is its light source, or None when the source is at
+    infinity along G; ``goal_directions()`` gives the (N, 2) directions the robots sense now.
+    """
 
     def __init__(self, params: FlockingParams) -> None:
         self.params = params
         self.scenario = params.scenario
         self.goal_dir = self.scenario.goal
+        self.goal_point = self.scenario.light_source
+        # Closer than this to the light source a robot's direction is undefined: it senses G.
+        self._goal_tiny = 1e-9 * params.d_u
         self.field = ObstacleField(self.scenario.obstacles)
         self.n_robots = params.n_robots
         # Robots stop this far short of an obstacle boundary, so they stay strictly outside.
@@ -221,6 +233,22 @@ class FlockingWorld:
         if not self.started:
             raise RuntimeError(f"{what} called before reset()")
 
+    def sensed_goal(self) -> np.ndarray:
+        """The goal direction the robots sense at their current positions, world frame: G
+        (2,) when the light source is at infinity, else each robot's own (N, 2) G_i (a new
+        array). What ``observe`` and the reward use."""
+        if self.goal_point is None:
+            return self.goal_dir
+        return goal_directions(self.positions, self.goal_point, self.goal_dir, self._goal_tiny)
+
+    def goal_directions(self) -> np.ndarray:
+        """(N, 2) float64, world frame: each robot's unit direction to the light source at
+        its current position (every row G when the source is at infinity); a new array.
+        RuntimeError before ``reset()``."""
+        self.require_reset("goal_directions()")
+        g = self.sensed_goal()
+        return np.tile(g, (self.n_robots, 1)) if g.ndim == 1 else g
+
     def observe(self) -> np.ndarray:
         """The current observations (N, obs_dim) float32 (dead robots' rows too: they are
         computed, not used). With ``obs_noise`` each call draws fresh noise."""
@@ -231,7 +259,7 @@ class FlockingWorld:
         obs, self.neighbors = observe(
             self.positions,
             self.frame_angles,
-            self.goal_dir,
+            self.sensed_goal(),
             self.field,
             self.params,
             ray_directions=self._rays,
@@ -242,7 +270,8 @@ class FlockingWorld:
         return obs
 
     def state(self) -> np.ndarray:
-        """The global state: positions (2N), G (2), current obstacle vertices, float32."""
+        """The global state: positions (2N), the axis G (2), current obstacle vertices,
+        float32. The light source (``goal_point``), fixed for the scenario, is not in it."""
         self.require_reset("state()")
         parts = [self.positions.ravel(), self.goal_dir]
         parts += [poly.ravel() for poly in self.field.polygons]
@@ -301,6 +330,8 @@ class FlockingWorld:
         if dead is not None:
             displacement[dead] = 0.0
 
+        # The direction each robot sensed before its move (what it acted on), for the reward.
+        sensed = self.sensed_goal()
         self.t += 1
         self.field.update(self.t)
         start, end, contacts = self.move(displacement)
@@ -319,7 +350,7 @@ class FlockingWorld:
             self.last_displacement,
             contacts,
             self.neighbors,
-            self.goal_dir,
+            sensed,
             self.params,
             None if self.all_alive else self.alive,
         )
