@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 from shared import TINY_TRAIN
@@ -231,6 +232,9 @@ def run_copy(residual_run: Path, tmp_path: Path) -> Path:
     """A copy of the residual run to edit."""
     run = tmp_path / "runs" / "res"
     shutil.copytree(residual_run, run)
+    config = run / "config.toml"  # branches go beside the copy (output_dir is resumable)
+    text = config.read_text().replace(str(residual_run.parent), str(run.parent))
+    config.write_text(text)
     return run
 
 
@@ -319,7 +323,8 @@ def _interrupted_at_512(run: Path) -> Path:
     return run / "checkpoints" / "model_512_steps.zip"
 
 
-def _plan(argv: list[str]):  # type: ignore[no-untyped-def]
+def _plan(argv: list[str]) -> Any:
+    """``swarm-env train``'s plan of ``argv`` (a resume): checked, nothing written."""
     from training import train as train_cli
 
     return train_cli.plan_resume(train_cli.build_parser().parse_args(argv))
@@ -394,3 +399,21 @@ def test_a_run_without_a_digest_resumes_with_a_warning(
     record = RunRecord.start(run_copy, plan.cfg, 512, ckpt, in_place=True)
     assert record.status["config_digest"] == config_digest(plan.cfg)
     release(run_copy)
+
+
+def test_the_branch_the_refusal_names_trains_the_edited_config(run_copy: Path) -> None:
+    import shlex
+
+    from training.train import main
+
+    ckpt = run_copy / "checkpoints" / "model_256_steps.zip"
+    text = (run_copy / "config.toml").read_text()
+    (run_copy / "config.toml").write_text(text.replace("n_robots = 4", "n_robots = 5"))
+    with pytest.raises(CommandError) as e:
+        _plan(["--resume", str(ckpt)])
+    command = shlex.split(str(e.value).split("as a new run: ")[1])
+    assert command[:2] == ["swarm-env", "train"]
+    assert main([*command[2:], "--total-timesteps=256", "--no-progress-bar"]) == 0
+    branch = run_copy.parent / "res_2"  # beside it, by the output-folder rule
+    assert (branch / "model.zip").is_file()
+    assert "n_robots = 5" in (branch / "config.toml").read_text()
