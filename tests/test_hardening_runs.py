@@ -417,3 +417,20 @@ def test_the_branch_the_refusal_names_trains_the_edited_config(run_copy: Path) -
     branch = run_copy.parent / "res_2"  # beside it, by the output-folder rule
     assert (branch / "model.zip").is_file()
     assert "n_robots = 5" in (branch / "config.toml").read_text()
+
+
+def test_a_finished_run_in_this_process_no_longer_holds_its_folder(residual_run: Path) -> None:
+    # Trained in this process (the fixture): once the run ended, another process may
+    # --overwrite it (a live run's folder is refused: test_a_folder_claimed_by_a_live_...).
+    code = (
+        "import sys; from pathlib import Path; from training.run_folder import choose_run_dir; "
+        "print(choose_run_dir(Path(sys.argv[1]), True))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code, str(residual_run)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == f"({residual_run!r}, True)"

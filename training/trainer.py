@@ -25,6 +25,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from baselines.lee_chong import LeeChongPolicy
+from swarm_env.clitools import release
 from training.callbacks import (
     CheckpointEvery,
     PaperMetricsCallback,
@@ -246,6 +247,17 @@ def train(
     ``model.zip`` is written only when training finished. On SIGINT or SIGTERM it saves a
     checkpoint, marks the run interrupted and raises ``TrainingInterrupted``.
     """
+    try:
+        return _train(cfg, run_dir, resume, in_place, replace)
+    finally:
+        # The run folder was claimed when it was chosen (training.run_folder.choose_run_dir);
+        # once its run has ended another process may take it (--overwrite, --resume).
+        release(run_dir)
+
+
+def _train(
+    cfg: TrainConfig, run_dir: Path, resume: Path | None, in_place: bool, replace: bool
+) -> PPO:
     torch.set_num_threads(cfg.torch_threads)
     with SignalStop(armed=False):
         venv = make_training_env(cfg, cfg.seed)
