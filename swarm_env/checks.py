@@ -26,10 +26,12 @@ import difflib
 import math
 import numbers
 import operator
-from collections.abc import Iterable, Sequence
-from typing import NoReturn
+from collections.abc import Callable, Iterable, Sequence
+from typing import NoReturn, TypeVar
 
 import numpy as np
+
+T = TypeVar("T")
 
 
 def is_int(value: object) -> bool:
@@ -132,6 +134,75 @@ def as_choice(
         return choices[list(choices).index(value)]
     hint = did_you_mean(value, choices) if isinstance(value, str) else ""
     raise error(f"{name} must be one of {tuple(choices)}, got {value!r}{hint}")
+
+
+def as_known(
+    name: str,
+    value: object,
+    known: Iterable[str],
+    *,
+    noun: str = "name",
+    error: type[Exception] = ValueError,
+) -> str:
+    """``value`` if it is a ``str`` in ``known``; else ``error`` naming ``name``: a value that
+    is no string is ``"<name> must be a <noun> (a string), got <value>"``, an unknown string
+    ``"<name>: unknown <noun> 'x' (did you mean 'y'?); known: [...]"``. For long lists of
+    names, where ``as_choice`` would print them all before the value."""
+    known = list(known)
+    if isinstance(value, str) and value in known:
+        return value
+    if not isinstance(value, str):
+        fail(name, f"a {noun} (a string)", value, error)
+    raise error(
+        f"{name}: unknown {noun} {value!r}{did_you_mean(value, known)}; known: {sorted(known)}"
+    )
+
+
+def as_str(
+    name: str,
+    value: object,
+    *,
+    empty: bool = False,
+    one_line: bool = False,
+    forbid: str = "",
+    error: type[Exception] = ValueError,
+) -> str:
+    """``value`` as a plain ``str``, or ``error`` naming ``name``: non-empty unless ``empty``,
+    without a line break if ``one_line``, and holding none of the characters of ``forbid``."""
+    allowed = ("a string" if empty else "a non-empty string") + (" on one line" if one_line else "")
+    if forbid:
+        allowed += " without " + " or ".join(repr(c) for c in forbid)
+    if not isinstance(value, str) or (not value and not empty):
+        fail(name, allowed, value, error)
+    if (one_line and ("\n" in value or "\r" in value)) or any(c in value for c in forbid):
+        fail(name, allowed, value, error)
+    return str(value)
+
+
+def as_list(
+    name: str,
+    value: object,
+    item: Callable[[str, object], T],
+    *,
+    min_len: int = 1,
+    unique: bool = False,
+    allowed: str = "",
+    error: type[Exception] = ValueError,
+) -> list[T]:
+    """``value`` (a list or tuple of at least ``min_len`` entries) as the list of
+    ``item(f"{name}[{i}]", entry)``, so an entry's error names its place; else ``error``
+    naming ``name`` with ``allowed`` (default: "a non-empty list", "a list of N or more
+    entries"). With ``unique``, an entry given twice (after ``item``) is refused too."""
+    if not allowed:
+        allowed = "a list" if min_len <= 0 else "a non-empty list"
+        allowed = allowed if min_len <= 1 else f"a list of {min_len} or more entries"
+    if not isinstance(value, (list, tuple)) or len(value) < min_len:
+        fail(name, allowed, value, error)
+    out = [item(f"{name}[{i}]", entry) for i, entry in enumerate(value)]
+    for i, entry in enumerate(out):
+        if unique and entry in out[:i]:
+            raise error(f"{name}: {entry!r} is given twice, got {value!r}")
+    return out
 
 
 def did_you_mean(key: str, allowed: Iterable[str]) -> str:
