@@ -31,14 +31,16 @@ is the same whichever way they ran.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import hashlib
 import json
 import math
+import os
 import subprocess
 import sys
 import tomllib
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,8 +55,19 @@ from baselines.fanout import (
     failure_text,
     fan_out,
 )
-from swarm_env.checks import did_you_mean
-from swarm_env.clitools import CommandError, Parser, positive_int
+from swarm_env.checks import (
+    as_choice,
+    as_float,
+    as_int,
+    as_known,
+    as_list,
+    as_str,
+    check_known,
+    fail,
+    is_int,
+    is_real,
+)
+from swarm_env.clitools import CommandError, Parser, check_writable, positive_int
 from swarm_env.params import FlockingParams
 from swarm_env.scenarios import SCENARIOS
 from training.harness import (
@@ -78,23 +91,14 @@ from training.policy_specs import (
 )
 
 EPISODES_FILE = "episodes.jsonl"
-_PLAN_KEYS = {
-    "page",
-    "out",
-    "scenarios",
-    "seeds",
-    "record_every",
-    "metrics",
-    "curve_metrics",
-    "env",
-    "controller",
-    "robustness",
-    "claim",
-}
-_CONTROLLER_KEYS = {"name", "specs", "label"}
-_AXIS_KEYS = {"option", "levels", "scenario", "seeds", "env", "label"}
-_CLAIM_KEYS = {"text", "controller", "option", "max_dm_error", "max_one_swarm_drop"}
+NEWLINE = b"\n"
 _METRIC_BY_KEY = {m.key: m for m in METRICS}
+# What judge_claim reads from the rows, with or without these in the plan's metrics.
+_CLAIM_METRICS = ("final_distance_matrix_error", "final_one_swarm", "robot_steps_inside_obstacle")
+# Env keywords a robustness curve may sweep: those of FlockingParams that are numbers or
+# choices of the env (the scenario and render mode are the plan's to set).
+_SET_BY_PLAN = ("scenario", "render_mode")
+_OPTIONS = tuple(f.name for f in dataclasses.fields(FlockingParams) if f.name not in _SET_BY_PLAN)
 
 
 # ---- the plan ------------------------------------------------------------------------------
@@ -161,172 +165,226 @@ class Plan:
         return out
 
 
-def _unknown(where: str, got: Iterable[str], known: set[str]) -> None:
-    for key in got:
-        if key not in known:
-            raise ValueError(f"{where}: unknown key {key!r}{did_you_mean(key, known)}")
+# The plan's keys, each with its check (``swarm_env.checks``: called as ``check(name,
+# value)``, it returns the value kept or raises ValueError naming ``name``) and its default
+# (_REQUIRED: the key must be given; None: derived from other keys). Each message names the
+# plan file, the entry (``claim 2``) and the key.
+Check = Callable[[str, Any], Any]
+_REQUIRED = object()
+_TABLES = ("controller", "robustness", "claim")
+_line = functools.partial(as_str, one_line=True)
+
+
+def _path(name: str, value: object) -> Path:
+    return Path(as_str(name, value, one_line=True))
+
+
+def _scenario(name: str, value: object) -> str:
+    return as_known(name, value, SCENARIOS, noun="scenario")
+
+
+def _scenarios(name: str, value: object) -> tuple[str, ...]:
+    return tuple(as_list(name, value, _scenario, unique=True))
+
+
+def _seeds(name: str, value: object) -> tuple[int, ...]:
+    seed = functools.partial(as_int, ge=0)
+    return tuple(as_list(name, value, seed, unique=True, allowed="a non-empty list of ints >= 0"))
+
+
+def _metrics(name: str, value: object) -> tuple[MetricSpec, ...]:
+    def metric(name: str, value: object) -> str:
+        return as_known(name, value, _METRIC_BY_KEY, noun="metric")
+
+    keys = as_list(name, value, metric, unique=True, allowed="a non-empty list of metric keys")
+    return tuple(_METRIC_BY_KEY[k] for k in keys)
+
+
+def _env(name: str, value: object) -> dict[str, Any]:
+    """A table of env keywords, kept as written (``FlockingParams`` checks them)."""
+    if not isinstance(value, dict):
+        fail(name, "a table of env keywords", value)
+    for bad in _SET_BY_PLAN:
+        if bad in value:
+            raise ValueError(f"{name}: {bad!r} is set by the plan, not in the env keywords")
+    return dict(value)
+
+
+def _specs(name: str, value: object) -> tuple[str, ...]:
+    allowed = "a non-empty list of policy specs"
+    return tuple(as_list(name, value, _line, unique=True, allowed=allowed))
+
+
+def _level(name: str, value: object) -> object:
+    """A level as written (an int stays an int: it is part of the episode key)."""
+    if not is_real(value) or not math.isfinite(value):  # type: ignore[arg-type]
+        fail(f"{name}: a level", "a number (finite, not a bool)", value)
+    return value
+
+
+def _levels(name: str, value: object) -> tuple[object, ...]:
+    allowed = "a list of two or more numbers"
+    return tuple(as_list(name, value, _level, min_len=2, unique=True, allowed=allowed))
+
+
+def _option(name: str, value: object) -> str:
+    return as_known(name, value, _OPTIONS, noun="env keyword")
+
+
+_PLAN_KEYS: dict[str, tuple[Check, Any]] = {
+    "page": (_path, "docs/leaderboard.md"),
+    "out": (_path, "docs/leaderboard"),
+    "scenarios": (_scenarios, ["open", "fig7", "fig9", "corridor"]),
+    "seeds": (_seeds, [101, 202, 303]),
+    "record_every": (functools.partial(as_int, ge=1), 10),
+    "metrics": (_metrics, [m.key for m in METRICS]),
+    "curve_metrics": (
+        _metrics,
+        ["final_distance_matrix_error", "final_one_swarm", "final_goal_progress"],
+    ),
+    "env": (_env, {}),
+}
+_CONTROLLER_KEYS: dict[str, tuple[Check, Any]] = {
+    "name": (_line, _REQUIRED),
+    "specs": (_specs, _REQUIRED),
+    "label": (functools.partial(as_str, one_line=True, forbid="|"), None),  # a table's cell
+}
+_AXIS_KEYS: dict[str, tuple[Check, Any]] = {
+    "option": (_option, _REQUIRED),
+    "levels": (_levels, _REQUIRED),
+    "scenario": (_scenario, "fig7"),
+    "seeds": (_seeds, None),  # the plan's
+    "env": (_env, {}),
+    "label": (_line, None),  # the option
+}
+
+
+def _claim_keys(names: Sequence[str], options: Sequence[str]) -> dict[str, tuple[Check, Any]]:
+    return {
+        "text": (functools.partial(as_str, empty=True, one_line=True), ""),
+        "controller": (functools.partial(as_choice, choices=names), _REQUIRED),
+        "option": (functools.partial(as_choice, choices=options), _REQUIRED),
+        "max_dm_error": (functools.partial(as_float, ge=0), 0.05),
+        "max_one_swarm_drop": (functools.partial(as_float, ge=0, le=1), 1 / 3),
+    }
+
+
+def _read(
+    where: str, table: object, keys: Mapping[str, tuple[Check, Any]], tables: Sequence[str] = ()
+) -> dict[str, Any]:
+    """Every key of ``keys`` from ``table``, checked (a default is checked too, None stays
+    None), or ValueError naming ``where`` and the key; ``tables`` are read elsewhere."""
+    if not isinstance(table, dict):
+        fail(where, "a table", table)
+    check_known(where, table, [*keys, *tables])
+    out = {}
+    for key, (check, default) in keys.items():
+        if key not in table and default is _REQUIRED:
+            raise ValueError(f"{where}: {key} is missing")
+        value = table.get(key, default)
+        out[key] = None if value is None else check(f"{where}: {key}", value)
+    return out
 
 
 def _entries(
-    raw: Mapping[str, Any], key: str, source: str, known: set[str]
-) -> Iterator[tuple[str, dict[str, Any]]]:
-    """``(where, table)`` for each ``[[key]]`` entry of the plan: a table of known keys, or
-    ``ValueError`` naming the entry."""
-    for i, table in enumerate(raw.get(key, [])):
-        where = f"{source}: {key} {i + 1}"
-        if not isinstance(table, dict):
-            raise ValueError(f"{where} must be a table")
-        _unknown(where, table, known)
-        yield where, table
+    raw: Mapping[str, Any], key: str, source: str, keys: Mapping[str, tuple[Check, Any]]
+) -> list[dict[str, Any]]:
+    """Each ``[[key]]`` entry of the plan, read by ``_read`` as ``"<source>: <key> <i>"``."""
+    tables = raw.get(key, [])
+    if not isinstance(tables, list):
+        fail(f"{source}: {key}", f"an array of tables ([[{key}]])", tables)
+    return [_read(f"{source}: {key} {i + 1}", t, keys) for i, t in enumerate(tables)]
 
 
-def _seeds(value: object, where: str) -> tuple[int, ...]:
-    if not isinstance(value, list) or not value:
-        raise ValueError(f"{where}: seeds must be a non-empty list of ints >= 0, got {value!r}")
-    for s in value:
-        if not isinstance(s, int) or isinstance(s, bool) or s < 0:
-            raise ValueError(f"{where}: a seed must be an int >= 0, got {s!r}")
-    if len(set(value)) != len(value):
-        raise ValueError(f"{where}: a seed is given twice: {value}")
-    return tuple(value)
+def _unique(source: str, what: str, values: Sequence[str]) -> None:
+    if len(set(values)) != len(values):
+        raise ValueError(f"{source}: a {what} is given twice: {list(values)}")
 
 
-def _metrics(value: object, where: str) -> tuple[MetricSpec, ...]:
-    if not isinstance(value, list) or not value:
-        raise ValueError(f"{where} must be a non-empty list of metric keys, got {value!r}")
-    out = []
-    for key in value:
-        if key not in _METRIC_BY_KEY:
+def _controllers(raw: Mapping[str, Any], source: str) -> tuple[Controller, ...]:
+    entries = _entries(raw, "controller", source, _CONTROLLER_KEYS)
+    if not entries:
+        raise ValueError(f"{source}: no [[controller]] to run")
+    _unique(source, "controller name", [c["name"] for c in entries])
+    return tuple(Controller(c["name"], c["specs"], c["label"] or c["name"]) for c in entries)
+
+
+def _axes(raw: Mapping[str, Any], source: str, seeds: tuple[int, ...]) -> tuple[Axis, ...]:
+    axes = []
+    for i, a in enumerate(_entries(raw, "robustness", source, _AXIS_KEYS)):
+        if a["option"] in a["env"]:
             raise ValueError(
-                f"{where}: unknown metric {key!r}{did_you_mean(str(key), _METRIC_BY_KEY)}"
+                f"{source}: robustness {i + 1}: {a['option']!r} is the swept option; "
+                "leave it out of env"
             )
-        out.append(_METRIC_BY_KEY[key])
-    return tuple(out)
+        axes.append(
+            Axis(
+                a["option"],
+                a["levels"],
+                a["scenario"],
+                a["seeds"] or seeds,
+                a["env"],
+                a["label"] or a["option"],
+            )
+        )
+    _unique(source, "robustness option", [a.option for a in axes])
+    return tuple(axes)
 
 
-def _scenario(value: object, where: str) -> str:
-    if value not in SCENARIOS:
-        raise ValueError(f"{where}: unknown scenario {value!r}; known: {sorted(SCENARIOS)}")
-    return str(value)
-
-
-def _env(value: object, where: str) -> dict[str, Any]:
-    if not isinstance(value, dict):
-        raise ValueError(f"{where} must be a table of env keywords, got {value!r}")
-    for bad in ("scenario", "render_mode"):
-        if bad in value:
-            raise ValueError(f"{where}: {bad!r} is set by the plan, not in the env keywords")
-    return dict(value)
+def _check_envs(plan: Plan) -> None:
+    """Every env of every cell built as ``FlockingParams``; its error (``ValueError``, or
+    ``TypeError`` for an unknown keyword) names the plan's entry."""
+    cells = [(f"env ({s})", s, plan.env) for s in plan.scenarios]
+    for i, a in enumerate(plan.axes):
+        where = f"robustness {i + 1} ({a.option} = {{}})"
+        cells += [(where.format(v), a.scenario, {**a.env, a.option: v}) for v in a.levels]
+    for where, scenario, env in cells:
+        try:
+            FlockingParams.from_kwargs(**env, scenario=scenario)
+        except (TypeError, ValueError) as e:
+            raise type(e)(f"{plan.source}: {where}: {e}") from None
 
 
 def plan_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Plan:
     """A ``Plan`` from the TOML's tables, or ``ValueError`` (``TypeError`` for an unknown env
-    keyword) naming the first bad entry. Every env of every cell is built as
-    ``FlockingParams`` and every spec resolved here, before any episode runs."""
-    _unknown(source, raw, _PLAN_KEYS)
-    scenarios = raw.get("scenarios", ["open", "fig7", "fig9", "corridor"])
-    if not isinstance(scenarios, list) or not scenarios:
-        raise ValueError(f"{source}: scenarios must be a non-empty list")
-    scenario_t = tuple(_scenario(s, f"{source}: scenarios") for s in scenarios)
-    if len(set(scenario_t)) != len(scenario_t):
-        raise ValueError(f"{source}: a scenario is given twice: {list(scenario_t)}")
-    record_every = raw.get("record_every", 10)
-    if not isinstance(record_every, int) or isinstance(record_every, bool) or record_every < 1:
-        raise ValueError(f"{source}: record_every must be an int >= 1, got {record_every!r}")
-    controllers: list[Controller] = []
-    for where, c in _entries(raw, "controller", source, _CONTROLLER_KEYS):
-        name, specs = c.get("name"), c.get("specs")
-        if not isinstance(name, str) or not name:
-            raise ValueError(f"{where}: name must be a non-empty string")
-        if (
-            not isinstance(specs, list)
-            or not specs
-            or not all(isinstance(s, str) and s for s in specs)
-        ):
-            raise ValueError(f"{where} ({name}): specs must be a non-empty list of policy specs")
-        if len(set(specs)) != len(specs):
-            raise ValueError(f"{where} ({name}): a spec is given twice")
-        controllers.append(Controller(name, tuple(specs), str(c.get("label", name))))
-    if not controllers:
-        raise ValueError(f"{source}: no [[controller]] to run")
-    names = [c.name for c in controllers]
-    if len(set(names)) != len(names):
-        raise ValueError(f"{source}: a controller name is given twice: {names}")
-    axes: list[Axis] = []
-    for where, a in _entries(raw, "robustness", source, _AXIS_KEYS):
-        option, levels = a.get("option"), a.get("levels")
-        if not isinstance(option, str):
-            raise ValueError(f"{where}: option must be the name of an env keyword")
-        if not isinstance(levels, list) or len(levels) < 2:
-            raise ValueError(f"{where} ({option}): levels must be a list of two or more values")
-        for v in levels:  # a curve has a number on its x axis
-            if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
-                raise ValueError(f"{where} ({option}): a level must be a number, got {v!r}")
-        if len(set(levels)) != len(levels):
-            raise ValueError(f"{where} ({option}): a level is given twice: {levels}")
-        env = _env(a.get("env", {}), f"{where} ({option}) env")
-        if option in env:
-            raise ValueError(f"{where}: {option!r} is the swept option; leave it out of env")
-        axes.append(
-            Axis(
-                option,
-                tuple(levels),
-                _scenario(a.get("scenario", "fig7"), where),
-                _seeds(a.get("seeds", raw.get("seeds", [101, 202, 303])), where),
-                env,
-                str(a.get("label", option)),
-            )
-        )
-    options = [a.option for a in axes]
-    if len(set(options)) != len(options):
-        raise ValueError(f"{source}: a robustness option is swept twice: {options}")
-    claims: list[Claim] = []
-    for where, c in _entries(raw, "claim", source, _CLAIM_KEYS):
-        if c.get("controller") not in names:
-            raise ValueError(f"{where}: controller must be one of {names}")
-        if c.get("option") not in options:
-            raise ValueError(f"{where}: option must be one of the robustness options {options}")
-        claims.append(
-            Claim(
-                str(c.get("text", "")),
-                str(c["controller"]),
-                str(c["option"]),
-                float(c.get("max_dm_error", 0.05)),
-                float(c.get("max_one_swarm_drop", 1 / 3)),
-            )
-        )
-    plan = Plan(
-        source=source,
-        page=Path(raw.get("page", "docs/leaderboard.md")),
-        out=Path(raw.get("out", "docs/leaderboard")),
-        controllers=tuple(controllers),
-        scenarios=scenario_t,
-        seeds=_seeds(raw.get("seeds", [101, 202, 303]), source),
-        env=_env(raw.get("env", {}), f"{source}: env"),
-        record_every=record_every,
-        metrics=_metrics(raw.get("metrics", [m.key for m in METRICS]), f"{source}: metrics"),
-        curve_metrics=_metrics(
-            raw.get(
-                "curve_metrics",
-                ["final_distance_matrix_error", "final_one_swarm", "final_goal_progress"],
-            ),
-            f"{source}: curve_metrics",
-        ),
-        axes=tuple(axes),
-        claims=tuple(claims),
-    )
-    for scenario, env, _ in plan.cells():
-        FlockingParams.from_kwargs(**env, scenario=scenario)
+    keyword) naming the plan, the entry and the key of the first bad value. Every env of
+    every cell is built as ``FlockingParams`` here, before any episode runs."""
+    top = _read(source, raw, _PLAN_KEYS, _TABLES)
+    controllers = _controllers(raw, source)
+    axes = _axes(raw, source, top["seeds"])
+    keys = _claim_keys([c.name for c in controllers], [a.option for a in axes])
+    claims = tuple(Claim(**c) for c in _entries(raw, "claim", source, keys))
+    plan = Plan(source=source, controllers=controllers, axes=axes, claims=claims, **top)
+    _check_envs(plan)
     return plan
 
 
 def load_plan(path: Path) -> Plan:
-    """``plan_from_dict`` of the TOML file at ``path`` (``ValueError`` if it does not parse)."""
+    """``plan_from_dict`` of the TOML file at ``path`` (``ValueError`` naming the file, and
+    the line if it can, if it cannot be read, is not UTF-8 or does not parse)."""
     try:
-        raw = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as e:
+        data = path.read_bytes()
+    except OSError as e:
+        raise ValueError(f"{path}: cannot be read ({e.strerror or e})") from None
+    try:
+        raw = tomllib.loads(_utf8(data, str(path)))
+    except tomllib.TOMLDecodeError as e:
         raise ValueError(f"{path}: {e}") from None
     return plan_from_dict(raw, str(path))
+
+
+def _utf8(data: bytes, where: str, line: int | None = None) -> str:
+    """``data`` decoded, or ``ValueError`` naming ``where``, the line and column of the first
+    byte that is not UTF-8 (``line``: the line ``data`` is, else counted in it)."""
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        before = data[: e.start]
+        n = line if line is not None else before.count(b"\n") + 1
+        column = e.start - (before.rfind(b"\n") + 1) + 1
+        raise ValueError(
+            f"{where}:{n}: not UTF-8 text (byte {data[e.start]:#04x} at column {column})"
+        ) from None
 
 
 # ---- the episodes --------------------------------------------------------------------------
@@ -356,21 +414,145 @@ def episode_key(spec: str, scenario: str, env: Mapping[str, Any], seed: int, eve
     return json.dumps([spec, scenario, canonical_env(scenario, env), seed, every])
 
 
-def read_episodes(path: Path) -> dict[str, dict[str, Any]]:
-    """The episodes on file, by key (a later line replaces an earlier one); ``ValueError``
-    naming the line if one does not parse."""
-    out: dict[str, dict[str, Any]] = {}
+def page_metrics(plan: Plan) -> tuple[str, ...]:
+    """The metric keys the page reads from every row: the tables', the curves' and, with a
+    claim, those of the claim's rule."""
+    keys = [m.key for m in (*plan.metrics, *plan.curve_metrics)]
+    return tuple(dict.fromkeys([*keys, *(_CLAIM_METRICS if plan.claims else ())]))
+
+
+# The fields of a row besides its key and metrics: each optional, of this type when given.
+_ROW_FIELDS: dict[str, tuple[Callable[[object], bool], str]] = {
+    "spec": (lambda v: isinstance(v, str), "a string"),
+    "scenario": (lambda v: isinstance(v, str), "a string"),
+    "env": (lambda v: isinstance(v, dict), "a JSON object"),
+    "seed": (is_int, "an int"),
+    "record_every": (is_int, "an int"),
+    "commit": (lambda v: isinstance(v, str), "a string"),
+    "fingerprint": (lambda v: isinstance(v, str), "a string"),
+}
+
+
+def _short(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _row_problem(row: object, required: Sequence[str]) -> str | None:
+    """What makes ``row`` (parsed JSON) no episode row, or None."""
+    if not isinstance(row, dict):
+        return f"a JSON object is expected, got {_short(row)}"
+    if not isinstance(row.get("key"), str):
+        return f"key must be a string, got {_short(row.get('key'))}"
+    for name, (ok, what) in _ROW_FIELDS.items():
+        if name in row and not ok(row[name]):
+            return f"{name} must be {what}, got {_short(row[name])}"
+    if "fingerprint" in row and "spec" not in row:
+        return "a fingerprint without its spec"
+    metrics = row.get("metrics")
+    if not isinstance(metrics, dict):
+        return f"metrics must be a JSON object of metric values, got {_short(metrics)}"
+    missing = [k for k in required if k not in metrics]
+    if missing:
+        more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+        return f"metric {missing[0]!r} is missing{more}"
+    for name, v in metrics.items():
+        if v is not None and not (is_real(v) and math.isfinite(v)):
+            return f"metric {name!r} must be a finite number or null, got {_short(v)}"
+    return None
+
+
+def _row(line: bytes, path: Path, n: int, required: Sequence[str]) -> dict[str, Any]:
+    """Line ``n`` of the episodes file as a row, or ``ValueError`` naming the file and line."""
+    where = f"{path}:{n}"
+    try:
+        row = json.loads(_utf8(line, str(path), n))
+    except json.JSONDecodeError as e:
+        raise ValueError(
+            f"{where}: not an episode row (no JSON: {e.msg}, column {e.colno})"
+        ) from None
+    problem = _row_problem(row, required)
+    if problem:
+        raise ValueError(f"{where}: not an episode row ({problem})")
+    return row
+
+
+def _file_bytes(path: Path) -> bytes | None:
+    """The bytes of the episodes file, None if there is none; ``ValueError`` naming it."""
     if not path.exists():
-        return out
-    for n, line in enumerate(path.read_text().splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
+        return None
+    try:
+        return path.read_bytes()
+    except IsADirectoryError:
+        raise ValueError(f"{path}: is a folder, not an episodes file") from None
+    except OSError as e:
+        raise ValueError(f"{path}: cannot be read ({e.strerror or e})") from None
+
+
+def _split_tail(data: bytes) -> tuple[bytes, bytes]:
+    """``data`` as (its rows, a partial last line): the last line when it has no newline at
+    its end and is no JSON (a process killed while appending it), else ``b""``."""
+    start = data.rfind(b"\n") + 1
+    tail = data[start:]
+    if not tail.strip():
+        return data, b""
+    try:
+        json.loads(tail.decode("utf-8"))
+    except ValueError:  # no JSON, or a character cut in two
+        return data[:start], tail
+    return data, b""
+
+
+def read_episodes(path: Path, required: Iterable[str] = ()) -> dict[str, dict[str, Any]]:
+    """The episodes on file, by key (a later line replaces an earlier one). Every row is
+    checked (``ValueError`` naming the file and line): a JSON object with a string key, a
+    metric for each of ``required``, and every metric a finite number or null (a NaN). A
+    partial last line (``mend_tail``) is left out."""
+    data = _file_bytes(path)
+    if data is None:
+        return {}
+    required = tuple(required)
+    out: dict[str, dict[str, Any]] = {}
+    for n, line in enumerate(_split_tail(data)[0].split(b"\n"), 1):
+        if line.strip():
+            row = _row(line, path, n, required)
             out[row["key"]] = row
-        except (json.JSONDecodeError, KeyError, TypeError) as e:
-            raise ValueError(f"{path}:{n}: not an episode row ({e})") from None
     return out
+
+
+def mend_tail(path: Path, *, repair: bool) -> str | None:
+    """What to say of the end of the episodes file, or None if it ends whole.
+
+    A partial last line (no newline at its end, no JSON: a process killed while appending
+    it) is left out by ``read_episodes``; with ``repair`` it is removed, and its episode runs
+    again. A whole last row without its newline (a hand edit) gets one with ``repair``, so
+    the next row starts a line of its own."""
+    data = _file_bytes(path)
+    if not data or data.endswith(b"\n"):
+        return None
+    rows, tail = _split_tail(data)
+    where = f"{path}:{data.count(NEWLINE) + 1}"
+    if not tail:
+        if repair:
+            _append(path, [NEWLINE])
+        return None
+    if not repair:
+        return f"{where}: a partial row (a run stopped while writing it) is left out"
+    os.truncate(path, len(rows))
+    return f"{where}: removed a partial row (a run stopped while writing it); it runs again"
+
+
+def _append(path: Path, lines: Iterable[bytes]) -> None:
+    """Append each line to ``path`` by one ``os.write`` (O_APPEND): a process killed between
+    two leaves whole rows, one killed inside a write a partial last line (``mend_tail``)."""
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+    try:
+        for line in lines:
+            done = os.write(fd, line)
+            while done < len(line):  # a short write (a full disk raises at the next)
+                done += os.write(fd, line[done:])
+    finally:
+        os.close(fd)
 
 
 class ModelChanged(RuntimeError):
@@ -448,6 +630,34 @@ def _nan_to_none(row: dict[str, Any]) -> dict[str, Any]:
     return {**row, "metrics": metrics}
 
 
+def _row_of(
+    task: EpisodeTask,
+    key: str,
+    metrics: dict[str, float],
+    commit: str,
+    fingerprints: Mapping[str, str | None],
+) -> dict[str, Any]:
+    """The row of one finished episode (its spec's fingerprint if it has one)."""
+    row = {
+        "key": key,
+        "spec": task.name,
+        "scenario": task.scenario,
+        "env": task.env_kwargs,
+        "seed": task.seed,
+        "record_every": task.record_every,
+        "commit": commit,
+        "metrics": metrics,
+    }
+    if fingerprints.get(task.name) is not None:
+        row["fingerprint"] = fingerprints[task.name]
+    return row
+
+
+def _line_of(row: dict[str, Any]) -> bytes:
+    """A row as one line of strict JSON (a NaN as null), with its newline."""
+    return (json.dumps(_nan_to_none(row), allow_nan=False) + "\n").encode()
+
+
 def leaderboard_episode(task: EpisodeTask) -> dict[str, float]:
     """One episode's metrics (``episode_metrics``): what a worker runs and sends back."""
     return episode_metrics(run_episode_task(task))
@@ -488,6 +698,25 @@ def pending_episodes(
     return out
 
 
+def _check_unchanged(tasks: Sequence[EpisodeTask], fingerprints: Mapping[str, str | None]) -> None:
+    """``ModelChanged`` if the file of a spec of ``tasks`` is not the one fingerprinted: the
+    workers loaded each model from its path, and a file changed during the run would be
+    scored under the digest taken before it."""
+    for spec in sorted({t.name for t in tasks}):
+        before = fingerprints.get(spec)
+        if before is None:
+            continue
+        try:
+            now = spec_fingerprint(spec)
+        except (FileNotFoundError, ValueError):  # the file is gone
+            now = None
+        if now != before:
+            raise ModelChanged(
+                f"the file of {spec} changed during the run; the {len(tasks)} "
+                "episodes of the last chunk are not written: run the command again"
+            )
+
+
 def run_pending(
     pending: Pending,
     path: Path,
@@ -506,6 +735,9 @@ def run_pending(
     chunk = 12 * jobs  # a new pool per chunk: big enough that its start-up does not count
     commit = _commit()
     path.parent.mkdir(parents=True, exist_ok=True)
+    note = mend_tail(path, repair=True)  # the rows below start a line of their own
+    if note:
+        print(f"swarm-env leaderboard: {note}")
     with tqdm(
         total=len(pending.tasks), desc="leaderboard", unit="episode", disable=not progress
     ) as bar:
@@ -521,36 +753,12 @@ def run_pending(
                 unit="episode",
                 label=EpisodeTask.label,
             )
-            # The workers loaded each model from its path: a file changed during the run
-            # would be scored under the digest taken before it, so stop instead.
-            for spec in sorted({t.name for t in tasks}):
-                before = fingerprints.get(spec)
-                if before is None:
-                    continue
-                try:
-                    now = spec_fingerprint(spec)
-                except (FileNotFoundError, ValueError):  # the file is gone
-                    now = None
-                if now != before:
-                    raise ModelChanged(
-                        f"the file of {spec} changed during the run; the {len(tasks)} "
-                        "episodes of the last chunk are not written: run the command again"
-                    )
-            with path.open("a") as f:
-                for task, key, metrics in zip(tasks, pending.keys[start:], rows, strict=False):
-                    row = {
-                        "key": key,
-                        "spec": task.name,
-                        "scenario": task.scenario,
-                        "env": task.env_kwargs,
-                        "seed": task.seed,
-                        "record_every": task.record_every,
-                        "commit": commit,
-                        "metrics": metrics,
-                    }
-                    if fingerprints.get(task.name) is not None:
-                        row["fingerprint"] = fingerprints[task.name]
-                    f.write(json.dumps(_nan_to_none(row), allow_nan=False) + "\n")
+            _check_unchanged(tasks, fingerprints)
+            lines = [  # all made before the first is written
+                _line_of(_row_of(task, key, metrics, commit, fingerprints))
+                for task, key, metrics in zip(tasks, pending.keys[start:], rows, strict=False)
+            ]
+            _append(path, lines)
             bar.update(len(tasks))
 
 
@@ -741,10 +949,7 @@ def judge_claim(
     """
     axis = _axis(plan, claim.option)
     controller = next(c for c in plan.controllers if c.name == claim.controller)
-    keys = [
-        _METRIC_BY_KEY[k]
-        for k in ("final_distance_matrix_error", "final_one_swarm", "robot_steps_inside_obstacle")
-    ]
+    keys = [_METRIC_BY_KEY[k] for k in _CLAIM_METRICS]
     points = curve(plan, axis, controller, episodes, keys)
     if any(p is None for p in points):
         return None, [f"{sum(p is None for p in points)} of {len(points)} levels not run yet"]
@@ -911,38 +1116,125 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``swarm-env leaderboard``: 0 on success, 1 if an episode failed (one line for a
-    policy that broke the API, else the traceback and one line; the episodes finished
-    before it stay on file); ``CommandError`` for a bad input."""
-    args = build_parser().parse_args(argv)
+def plot_paths(plan: Plan) -> list[Path]:
+    """The robustness plots the command writes, one per axis, in ``out``."""
+    return [plan.out / f"robustness_{a.option}.png" for a in plan.axes]
+
+
+def _writable_folder(folder: Path, what: str) -> None:
+    try:
+        check_writable(folder, what)
+    except CommandError as e:
+        raise ValueError(str(e)) from None
+
+
+def check_outputs(plan: Plan) -> None:
+    """``ValueError`` naming the plan's key unless the page, the episodes file and every plot
+    can be written: ``out`` a folder (or one that can be made), none of its files a folder,
+    the page a file of its own in a folder that can be made. Run before the first
+    episode; creates nothing."""
+    where, page = plan.source, plan.page
+    files = [plan.out / EPISODES_FILE, *plot_paths(plan)]
+    for f in (plan.out, *files):
+        if page.resolve() == f.resolve():
+            raise ValueError(f"{where}: page {page} is {f}, which the command writes in out")
+    _writable_folder(plan.out, f"{where}: out")
+    for f in files:
+        if f.is_dir():
+            raise ValueError(f"{where}: out: {f} is a folder; the command writes a file there")
+    if page.is_dir():
+        raise ValueError(f"{where}: page {page} is a folder; the page is a file")
+    _writable_folder(page.parent, f"{where}: page {page}: its folder")
+
+
+def _inputs(args: argparse.Namespace) -> Plan:
+    """The plan, checked with its outputs before anything runs; ``CommandError``."""
     try:
         check_mode(args.jobs, args.ray_address)
         plan = load_plan(args.config)
+        check_outputs(plan)
     except (FanOutError, TypeError, ValueError) as e:
         raise CommandError(str(e)) from None
     if args.fresh and args.page_only:
         raise CommandError("--fresh and --page-only contradict each other")
+    return plan
+
+
+def _on_file(plan: Plan, args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """The episodes on file (none with ``--fresh``), every row checked; a partial last line
+    left by a stopped run is said, and removed unless the command only reads."""
+    if args.fresh:
+        return {}
     path = plan.out / EPISODES_FILE
     try:
-        done = {} if args.fresh else read_episodes(path)
+        note = mend_tail(path, repair=not (args.dry_run or args.page_only))
+        done = read_episodes(path, page_metrics(plan))
     except ValueError as e:
         raise CommandError(str(e)) from None
+    if note:
+        print(f"swarm-env leaderboard: {note}")
+    return done
+
+
+def _resolved(plan: Plan) -> tuple[dict[str, SpecFactory], dict[str, str | None]]:
+    """Every spec's policy factory and fingerprint; ``CommandError`` for a bad spec."""
     specs = sorted({s for c in plan.controllers for s in c.specs})
     try:
         factories = {s: SpecFactory(s, policy_from_spec(s)) for s in specs}
         fingerprints = {s: spec_fingerprint(s) for s in specs}
     except (FileNotFoundError, ValueError) as e:
         raise CommandError(str(e)) from None
+    return factories, fingerprints
+
+
+def _fresh_rows(
+    done: dict[str, dict[str, Any]], fingerprints: Mapping[str, str | None], page_only: bool
+) -> dict[str, dict[str, Any]]:
+    """``done`` without the stale rows (``stale_episodes``), saying how many were dropped."""
     stale = stale_episodes(done, fingerprints)
     if stale:
         names = sorted({done[k]["spec"] for k in stale})
-        then = "left out of the page" if args.page_only else "left out and run again"
+        then = "left out of the page" if page_only else "left out and run again"
         print(
             f"swarm-env leaderboard: {len(stale)} episodes on file ran another file than "
             f"{', '.join(names)} holds now: they are {then}"
         )
-        done = {k: v for k, v in done.items() if k not in stale}
+    return {k: v for k, v in done.items() if k not in stale}
+
+
+def _write_page(
+    plan: Plan, args: argparse.Namespace, fingerprints: Mapping[str, str | None]
+) -> None:
+    """The plots and the page, from the episodes on file (read and checked again first)."""
+    try:
+        episodes = read_episodes(plan.out / EPISODES_FILE, page_metrics(plan))
+    except ValueError as e:
+        raise CommandError(str(e)) from None
+    stale = stale_episodes(episodes, fingerprints)  # left so by a --page-only run
+    episodes = {k: v for k, v in episodes.items() if k not in stale}
+    plots = [
+        plot_axis(plan, a, episodes, p) for a, p in zip(plan.axes, plot_paths(plan), strict=True)
+    ]
+    command = "swarm-env leaderboard " + " ".join(
+        ["--config", str(args.config)] + (["--jobs", str(args.jobs)] if args.jobs > 1 else [])
+    )
+    text = format_page(plan, episodes, command, plots)
+    plan.page.parent.mkdir(parents=True, exist_ok=True)
+    plan.page.write_text(text, encoding="utf-8")
+    print(f"wrote {plan.page} and {plan.out}/ ({len(plots)} robustness plots)")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``swarm-env leaderboard``: 0 on success, 1 if an episode failed (one line for a
+    policy that broke the API, else the traceback and one line; the episodes finished
+    before it stay on file); ``CommandError`` for a bad input, found before any episode
+    runs or any file is written (the plan, its outputs, every row on file, every spec)."""
+    args = build_parser().parse_args(argv)
+    plan = _inputs(args)
+    path = plan.out / EPISODES_FILE
+    done = _on_file(plan, args)
+    factories, fingerprints = _resolved(plan)
+    done = _fresh_rows(done, fingerprints, args.page_only)
     pending = pending_episodes(plan, done, factories)
     print(
         f"swarm-env leaderboard: {pending.total} episodes in the plan, "
@@ -967,18 +1259,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 1
         except (FanOutError, ModelChanged) as e:
             raise CommandError(str(e)) from None
-    episodes = read_episodes(path)
-    stale = stale_episodes(episodes, fingerprints)  # left so by a --page-only run
-    episodes = {k: v for k, v in episodes.items() if k not in stale}
-    plots = [
-        plot_axis(plan, a, episodes, plan.out / f"robustness_{a.option}.png") for a in plan.axes
-    ]
-    command = "swarm-env leaderboard " + " ".join(
-        ["--config", str(args.config)] + (["--jobs", str(args.jobs)] if args.jobs > 1 else [])
-    )
-    plan.page.parent.mkdir(parents=True, exist_ok=True)
-    plan.page.write_text(format_page(plan, episodes, command, plots))
-    print(f"wrote {plan.page} and {plan.out}/ ({len(plots)} robustness plots)")
+    _write_page(plan, args, fingerprints)
     return 0
 
 
