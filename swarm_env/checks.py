@@ -152,7 +152,7 @@ def as_known(
     if isinstance(value, str) and value in known:
         return value
     if not isinstance(value, str):
-        fail(name, f"a {noun} (a string)", value, error)
+        fail(name, f"{'an' if noun[:1] in 'aeiou' else 'a'} {noun} (a string)", value, error)
     raise error(
         f"{name}: unknown {noun} {value!r}{did_you_mean(value, known)}; known: {sorted(known)}"
     )

@@ -172,9 +172,15 @@ def _page_is_out(plan: dict) -> str:
     return "page"
 
 
+def _page_is_the_plan(plan: dict) -> str:
+    plan["page"] = str(Path(plan["page"]).parents[1] / "plan.toml")  # write_plan's file
+    return "plan itself"
+
+
 @pytest.mark.parametrize(
     "make",
     [
+        _page_is_the_plan,
         _page_is_a_folder,
         _page_parent_is_a_file,
         _page_grandparent_is_a_file,

@@ -26,6 +26,21 @@ out of the page and runs again. The page is built from that file alone, so ``--p
 rebuilds it without running anything. The episodes run here, in ``--jobs`` local processes
 or on Ray (``--ray-address``, ``baselines.fanout``); the seeds fix every episode, so the file
 is the same whichever way they ran.
+
+What it checks, before any episode runs or any file is written (a mistake is one line
+naming the plan file, the entry and the key, or the episodes file and its line; exit 2):
+
+- the plan's values (``plan_from_dict``: a table of keys per section, each read with
+  ``swarm_env.checks``): types, NaN, a bool for a number, thresholds out of range;
+- its outputs (``check_outputs``): ``out`` a folder that can be written, the episodes
+  file and the plots no folders, the page a file of its own in a folder that can be made;
+- every row on file (``read_episodes``): UTF-8, a JSON object with a string key, each
+  metric the page reads present, every metric a finite number or null. It checks them
+  again after the episodes run, before the first plot is written.
+
+Each row is appended by one ``os.write`` of its whole line. A process killed inside that
+write leaves a partial last line: it is left out and said; the next command that runs
+episodes removes it (``mend_tail``) and runs that episode again.
 """
 
 from __future__ import annotations
@@ -228,6 +243,8 @@ def _levels(name: str, value: object) -> tuple[object, ...]:
 
 
 def _option(name: str, value: object) -> str:
+    if value in _SET_BY_PLAN:
+        raise ValueError(f"{name}: {value!r} is set by the plan; a curve sweeps an env keyword")
     return as_known(name, value, _OPTIONS, noun="env keyword")
 
 
@@ -1138,6 +1155,9 @@ def check_outputs(plan: Plan) -> None:
     for f in (plan.out, *files):
         if page.resolve() == f.resolve():
             raise ValueError(f"{where}: page {page} is {f}, which the command writes in out")
+    for key, f in [("page", page), *(("out", f) for f in files)]:
+        if f.resolve() == Path(where).resolve():
+            raise ValueError(f"{where}: {key}: {f} is the plan itself; it would be overwritten")
     _writable_folder(plan.out, f"{where}: out")
     for f in files:
         if f.is_dir():
