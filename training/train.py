@@ -265,8 +265,11 @@ def plan_new_run(args: argparse.Namespace) -> Plan:
     return Plan(cfg, run_dir, replace=replace)
 
 
-def _resumed_config(checkpoint: Path, args: argparse.Namespace) -> tuple[TrainConfig, TrainConfig]:
-    """The saved config of the checkpoint's run and the config to resume with."""
+def _resumed_config(
+    checkpoint: Path, args: argparse.Namespace
+) -> tuple[TrainConfig, TrainConfig, str]:
+    """The saved config of the checkpoint's run, the config to resume with, and a warning
+    to print if the resume goes ahead (``check_started_config``)."""
     saved_path = run_dir_of(checkpoint) / CONFIG_FILE
     if not saved_path.is_file():
         raise CommandError(
@@ -277,7 +280,7 @@ def _resumed_config(checkpoint: Path, args: argparse.Namespace) -> tuple[TrainCo
         saved = load_config(saved_path)
     except ConfigError as e:
         raise CommandError(str(e)) from None
-    check_started_config(checkpoint, saved_path, saved)
+    warning = check_started_config(checkpoint, saved_path, saved)
     cfg = _load(saved_path, args)
     changed = [
         f.name
@@ -303,27 +306,29 @@ def _resumed_config(checkpoint: Path, args: argparse.Namespace) -> tuple[TrainCo
             f"--resume {checkpoint}: {'an RLlib' if kind == 'rllib' else 'an SB3'} checkpoint, "
             f"but its run's {CONFIG_FILE} says backend = {saved.backend!r}"
         )
-    return saved, cfg
+    return saved, cfg, warning
 
 
-def check_started_config(checkpoint: Path, saved_path: Path, saved: TrainConfig) -> None:
+def check_started_config(checkpoint: Path, saved_path: Path, saved: TrainConfig) -> str:
     """``CommandError`` if the run's ``config.toml`` is not the config the run started with
     (its digest in ``status.json``, ``training.run_folder.config_digest``): a resume would
     train a different experiment under the old one's name. A run whose ``status.json``
-    records no digest (one started before digests were kept) is resumed with a warning:
-    there is nothing to check its config against."""
-    status = read_status(saved_path.parent) or {}
+    records no digest (one started before digests were kept) can be checked against
+    nothing: returns the warning to print once the resume is planned ("" if none). A folder
+    with no ``status.json`` at all was not left by ``swarm-env train`` as it is, and is not
+    checked."""
+    status = read_status(saved_path.parent)
+    if status is None:
+        return ""
     recorded = status.get("config_digest")
     if not isinstance(recorded, str):
-        print(
+        return (
             f"swarm-env train: warning: --resume {checkpoint}: its run's {STATUS_FILE} records "
             f"no config digest (a run from before they were kept), so {saved_path} cannot be "
-            "checked against the config the run started with; resuming with it as it is",
-            file=sys.stderr,
+            "checked against the config the run started with; resuming with it as it is"
         )
-        return
     if recorded == config_digest(saved):
-        return
+        return ""
     if saved.backend == "sb3":
         how = f"swarm-env train --config {shlex.quote(str(saved_path))} --set " + shlex.quote(
             f"init_from={checkpoint}"
@@ -368,7 +373,7 @@ def plan_resume(args: argparse.Namespace) -> Plan:
     if args.config is not None:
         raise CommandError("--resume takes the config from the run folder; drop --config")
     timesteps = checkpoint_timesteps(checkpoint)
-    saved, cfg = _resumed_config(checkpoint, args)
+    saved, cfg, warning = _resumed_config(checkpoint, args)
     if timesteps >= cfg.total_timesteps:
         raise CommandError(
             f"--resume {checkpoint}: already at {timesteps} timesteps, total_timesteps is "
@@ -378,6 +383,7 @@ def plan_resume(args: argparse.Namespace) -> Plan:
     moved = (cfg.output_dir, cfg.run_name) != (saved.output_dir, saved.run_name)
     if not moved and claim_in_place(parent, checkpoint):
         check_writable(parent, what="run folder")
+        _warn(warning)
         return Plan(cfg, parent, resume=checkpoint, in_place=True)
     where = Path(cfg.output_dir) if cfg.output_dir != saved.output_dir else parent.parent
     name = (
@@ -391,7 +397,13 @@ def plan_resume(args: argparse.Namespace) -> Plan:
             f"--overwrite {run_dir}: that is the run of the checkpoint being resumed; "
             "pick another --run-name"
         )
+    _warn(warning)
     return Plan(cfg, run_dir, resume=checkpoint, replace=replace)
+
+
+def _warn(warning: str) -> None:
+    if warning:
+        print(warning, file=sys.stderr)
 
 
 # ---- several seeds ---------------------------------------------------------------------------
