@@ -177,28 +177,44 @@ def test_gated_unification_unifies_two_swarms_side_by_side() -> None:
     assert patch_gap(trace[-1]) < 1.1  # joined at about d_u
 
 
-def test_the_default_ungated_unification_leaves_two_patches_apart() -> None:
-    # The known weakness of A(U) read as written, the default since the claims x readings
-    # matrix (docs/controller.md §8): own-swarm robots in A(U) pull the facing robots along
-    # their own patch, and the two stay two swarms about 1.5 d_u apart.
+def test_the_ungated_triangle_unification_leaves_two_patches_apart() -> None:
+    # The known weakness of A(U) read as written, with one triangle per robot (the default
+    # from the claims x readings matrix until §4.3's objective, docs/controller.md §8):
+    # own-swarm robots in A(U) pull the facing robots along their own patch, and the two
+    # stay two swarms about 1.5 d_u apart. With the goal at infinity: a light source at a
+    # point draws any two groups together (tests/test_goal_point.py).
     start = two_patches(2.8, 0.0)
-    env = make_env(scenario="open", n_robots=38)
+    env = make_env(scenario="open", n_robots=38, goal="direction")
     params = inner(env).params
-    _, trace, counts = run(env, 300, positions=start, every=100)
+    policy = LeeChongPolicy(env, objective="triangle")
+    _, trace, counts = run(env, 300, positions=start, policy=policy, every=100)
     assert counts[:, UNIFICATION].sum() > 0
     assert metrics.n_components(trace[-1], params.link_distance) == 2
     assert patch_gap(trace[-1]) > 1.4
 
 
+def test_the_default_objective_joins_the_two_patches() -> None:
+    # The same start under §4.3's objective (the default): the facing robots take the free
+    # sites with the most robots at d_u, and the patches join as one swarm at about d_u.
+    start = two_patches(2.8, 0.0)
+    env = make_env(scenario="open", n_robots=38)
+    params = inner(env).params
+    _, trace, _ = run(env, 300, positions=start, every=100)
+    assert metrics.n_components(trace[-1], params.link_distance) == 1
+    assert patch_gap(trace[-1]) < 1.1
+
+
 def test_gated_unification_closes_the_gap_between_parallel_swarms() -> None:
-    # Edges 2.5 d_u apart, travelling side by side. Without unification nothing draws them
-    # together; with the gated rule the facing robots close the gap to about the link
+    # Edges 2.5 d_u apart, travelling side by side, one triangle per robot (the objective
+    # "triangle", so that only the gated rule can join them) and the goal at infinity (a
+    # light source at a point draws them together by itself). Without unification nothing
+    # draws them together; with the gated rule the facing robots close the gap to about the link
     # distance (docs/controller.md: it stops there, where they stop seeing "another swarm").
     start = two_patches(3.25, 0.0)
     gaps = {}
     for min_other in (3, 99):  # 99: unification never runs
-        env = make_env(scenario="open", n_robots=38)
-        pol = LeeChongPolicy(env, reading="gated", min_other_swarm=min_other)
+        env = make_env(scenario="open", n_robots=38, goal="direction")
+        pol = LeeChongPolicy(env, reading="gated", min_other_swarm=min_other, objective="triangle")
         _, trace, _ = run(env, 200, positions=start, policy=pol, every=200)
         gaps[min_other] = patch_gap(trace[-1])
     assert gaps[99] > 2.3

@@ -14,6 +14,7 @@ UNIFICATION_TRIGGERS = ("other_swarm", "always")
 PARTITION_TRIGGERS = ("forward", "path", "corridor")
 PASSAGEWAY_BOUNDS = ("obstacle_or_edge", "obstacles")
 FAVOURITE_KEYS = ("magnitude", "width")
+OBJECTIVES = ("configurations", "triangle")
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,18 @@ class ControllerChoices:
             virtual point add ``drift`` along their area direction: deadlocks in
             passages) or "drift" (every robot adds it: the default).
         drift: the added motion along G (or f_max), as a fraction of max_step, in [0, 1].
+        objective: what a robot that sees no obstacle aims at: "configurations" (§4.3's
+            max Σ E_i: the free site with the most robots at d_u, ``configurations.py``;
+            the default, docs/controller.md §11) or "triangle" (one triangle with the
+            (s1, s2) of §4.1, and §4.3's rule only on another swarm: the default before).
+        site_tolerance: a robot is at d_u from a site, and a pair is a lattice edge, when
+            the distance is within site_tolerance·d_u of d_u, in (0, 0.5).
+        site_reach: the pairs of a site lie within site_reach·d_u of the robot, > 0.
+        site_gain: how many more configurations another site must offer before a robot
+            leaves its own, an int >= 0.
+        separation: a robot that sees a robot nearer than separation·d_u (and holds no
+            site) forms its triangle with its nearest robot, from any side (§4.1's
+            Σ_T (d_k − d_u)², eq. 7), in (0, 1]; None: never.
     """
 
     area_half_angle: float = 95.0
@@ -92,6 +105,11 @@ class ControllerChoices:
     isolated: str = "goal"
     navigation: str = "drift"
     drift: float = 0.7
+    objective: str = "configurations"
+    site_tolerance: float = 0.1
+    site_reach: float = 1.6
+    site_gain: int = 1
+    separation: float | None = 0.9
 
     def __post_init__(self) -> None:
         def put(name: str, value: object) -> None:
@@ -137,3 +155,9 @@ class ControllerChoices:
         )
         put("isolated", as_choice("isolated", self.isolated, ISOLATED_MODES))
         put("navigation", as_choice("navigation", self.navigation, NAVIGATION_READINGS))
+        put("objective", as_choice("objective", self.objective, OBJECTIVES))
+        put("site_tolerance", as_float("site_tolerance", self.site_tolerance, gt=0, lt=0.5))
+        put("site_reach", as_float("site_reach", self.site_reach, gt=0))
+        put("site_gain", as_int("site_gain", self.site_gain, ge=0))
+        if self.separation is not None:
+            put("separation", as_float("separation", self.separation, gt=0, le=1))

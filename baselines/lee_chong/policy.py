@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from baselines.lee_chong.choices import ControllerChoices
+from baselines.lee_chong.configurations import configuration_sites
 from baselines.lee_chong.geometry import (
     EPS,
     BoolArray,
@@ -132,6 +133,11 @@ class LeeChongPolicy:
         )
         target[unified] = unified_target * goal[unified]
         codes[unified] = UNIFICATION
+        if choices.objective == "configurations":
+            # §4.3's objective for every robot that sees no obstacle and no other swarm.
+            free = ~obstacle_ahead & has_robot
+            free[unified] = False
+            self._configurations(frame, free, direction, target, codes)
 
         if choices.navigation != "literal" and choices.drift > 0:
             # §2 "maintenance while navigating toward a goal": a common advance along the
@@ -195,6 +201,42 @@ class LeeChongPolicy:
             other if choices.unification_gate == "other_swarm" else None,
         )
         return rows[result.ok], result.triangle.target[result.ok]
+
+    def _configurations(
+        self,
+        frame: NeighborFrame,
+        rows_mask: BoolArray,
+        direction: ComplexArray,
+        target: ComplexArray,
+        codes: NDArray[np.int8],
+    ) -> None:
+        """§4.3's objective (``configurations.py``) for the robots of ``rows_mask``, and the
+        separation of eq. 7 for those of them that hold no site: written into ``target``
+        (robot frame) and ``codes`` in place."""
+        params, choices = self.params, self.choices
+        rows = rows_mask.nonzero()[0]
+        if not len(rows):
+            return
+        sub = frame.take(rows)
+        sites = configuration_sites(
+            sub,
+            params.d_u,
+            choices.site_tolerance,
+            choices.site_reach,
+            choices.site_gain,
+        )
+        held = rows[sites.ok]
+        target[held] = sites.target[sites.ok] * direction[held]
+        codes[held] = UNIFICATION
+        if choices.separation is None:
+            return
+        nearest = np.where(sub.valid, sub.distance, np.inf).min(axis=1)
+        close = ~sites.ok & (nearest < choices.separation * params.d_u)
+        if close.any():
+            # The triangle with the nearest robot, from any side (half-angle π).
+            pushed = sector_rule(sub.take(close.nonzero()[0]), math.pi, params.d_u, params.d_v)
+            target[rows[close]] = pushed.target * direction[rows[close]]
+            codes[rows[close]] = MAINTENANCE
 
     def act(self, batch: ArrayLike) -> NDArray[np.float32]:
         """(N, obs_dim) observations -> (N, 2) float32 actions (fraction of max_step)."""
