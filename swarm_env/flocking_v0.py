@@ -4,8 +4,10 @@
     env = flocking_v0.parallel_env(n_robots=100, scenario="fig7")   # ParallelEnv
     aec = flocking_v0.env(n_robots=10)                               # AEC form
 
-The keyword arguments are the fields of ``swarm_env.params.FlockingParams``; see
-``FlockingEnv``'s docstring for the spaces, rewards and episode end.
+The keyword arguments are the fields of ``swarm_env.params.FlockingParams``, plus ``goal``
+(``"point"``, the default: the scenario's light source at its point; ``"direction"``: at
+infinity, one direction for every robot; docs/goal.md); see ``FlockingEnv``'s docstring for
+the spaces, rewards and episode end.
 """
 
 from __future__ import annotations

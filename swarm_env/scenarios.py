@@ -29,8 +29,9 @@ from swarm_env.obstacles import Obstacle, ObstacleField, Patrol
 Box = tuple[float, float, float, float]
 
 # The named scenarios put their light source on their axis, this many d_u beyond the goal
-# line: goal_point = goal_dir·(goal_offset + LIGHT_SOURCE_BEYOND_GOAL_LINE·d_u). The one
-# place the distance is set (docs/goal.md).
+# line: goal_point = goal_dir·(goal_offset + LIGHT_SOURCE_BEYOND_GOAL_LINE·d_u) (the paper's
+# "upper center point", §5; ``light_source_point``). The one place the distance is set
+# (docs/goal.md); ``Scenario.at_infinity()`` or the env's ``goal="direction"`` drop it.
 LIGHT_SOURCE_BEYOND_GOAL_LINE = 10.0
 
 
@@ -290,15 +291,27 @@ def _pair_times(pair: tuple[float, float], s: float) -> tuple[float, float]:
     return (pair[0] * s, pair[1] * s)
 
 
+def light_source_point(
+    goal_dir: tuple[float, float], goal_offset_du: float, d_u: float = 1.0
+) -> tuple[float, float]:
+    """The named scenarios' light source, the paper's "upper center point" (§5): on the
+    axis ``goal_dir`` (a unit vector), ``LIGHT_SOURCE_BEYOND_GOAL_LINE`` d_u beyond the goal
+    line at ``goal_offset_du`` d_u. Multiplied by ``d_u`` last, so that
+    ``get_scenario(name, d_u) == get_scenario(name).scaled(d_u)`` holds exactly."""
+    k = goal_offset_du + LIGHT_SOURCE_BEYOND_GOAL_LINE
+    return (goal_dir[0] * k * d_u, goal_dir[1] * k * d_u)
+
+
 def _poly(points: Sequence[tuple[float, float]], s: float = 1.0) -> Obstacle:
     return Obstacle(np.array(points, dtype=float) * s)
 
 
 def open_field(d_u: float = 1.0) -> Scenario:
-    """No obstacles: the swarm forms its lattice and travels toward G."""
+    """No obstacles: the swarm forms its lattice and travels toward the light source."""
     return Scenario(
         name="open",
         goal_offset=40.0 * d_u,
+        goal_point=light_source_point((0.0, 1.0), 40.0, d_u),
         start_area_per_robot=d_u**2,
         min_start_spacing=0.3 * d_u,
         bounds=(-15 * d_u, 15 * d_u, -8 * d_u, 45 * d_u),
@@ -312,9 +325,10 @@ def fig7(d_u: float = 1.0) -> Scenario:
     A wide central obstacle (8 d_u across) stands in the way of a ~10 d_u-wide swarm of 100
     robots, flanked by two walls, so the swarm must split into two groups through 5 d_u-wide
     passages; a second row of two obstacles splits the groups again and leaves a wide centre
-    gap where they can merge; the goal line lies behind them. The start square is centred
-    4 d_u behind the origin, so the swarm has room to form its lattice before it sees the
-    first obstacle.
+    gap where they can merge; the goal line lies behind them, and the light source
+    ``LIGHT_SOURCE_BEYOND_GOAL_LINE`` d_u beyond it on the axis (the paper's "upper center
+    point"). The start square is centred 4 d_u behind the origin, so the swarm has room to
+    form its lattice before it sees the first obstacle.
     """
     s = d_u
     obstacles = (
@@ -329,6 +343,7 @@ def fig7(d_u: float = 1.0) -> Scenario:
         obstacles=obstacles,
         start_center=(0.0, -4.0 * s),
         goal_offset=34.0 * s,
+        goal_point=light_source_point((0.0, 1.0), 34.0, s),
         start_area_per_robot=d_u**2,
         min_start_spacing=0.3 * d_u,
         bounds=(-18 * s, 18 * s, -12 * s, 38 * s),
@@ -348,6 +363,7 @@ def fig9(d_u: float = 1.0) -> Scenario:
         obstacles=(mover,),
         start_center=(0.0, -4.0 * s),
         goal_offset=28.0 * s,
+        goal_point=light_source_point((0.0, 1.0), 28.0, s),
         start_area_per_robot=d_u**2,
         min_start_spacing=0.3 * d_u,
         bounds=(-15 * s, 15 * s, -12 * s, 32 * s),
@@ -366,6 +382,7 @@ def corridor(d_u: float = 1.0) -> Scenario:
         ),
         start_center=(0.0, -4.0 * s),
         goal_offset=24.0 * s,
+        goal_point=light_source_point((0.0, 1.0), 24.0, s),
         start_area_per_robot=d_u**2,
         min_start_spacing=0.3 * d_u,
         bounds=(-15 * s, 15 * s, -12 * s, 28 * s),

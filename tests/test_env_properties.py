@@ -161,7 +161,8 @@ def test_actions_are_in_the_robot_frame_and_bounded() -> None:
 
 
 def test_goal_frame_puts_goal_on_x_axis() -> None:
-    env = flocking_v0.parallel_env(n_robots=5, scenario="open")
+    # The light source at infinity: every robot senses the axis G, its own x axis.
+    env = flocking_v0.parallel_env(n_robots=5, scenario="open", goal="direction")
     obs, _ = env.reset(seed=0)
     g = env.unwrapped.layout.goal
     for o in obs.values():

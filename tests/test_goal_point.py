@@ -248,7 +248,7 @@ def test_scaled_transformed_and_pickled_scenarios_keep_the_point() -> None:
             assert again == obj and hash(again) == hash(obj)
             assert copy.deepcopy(obj) == obj
     assert s != s.at_infinity() and s != s.with_goal_point((3.0, 21.0))
-    assert s.at_infinity() == get_scenario("fig7")
+    assert s.at_infinity() == get_scenario("fig7").at_infinity()
 
 
 def test_extent_holds_the_goal_point() -> None:
@@ -408,3 +408,32 @@ def test_moving_obstacle_world_with_a_goal_point_runs() -> None:
     scenario = Scenario(name="m", obstacles=(mover,), goal_offset=15.0, goal_point=(0.0, 25.0))
     o, r, p, _ = rollout(60, n_robots=30, scenario=scenario, max_cycles=60)
     assert all(np.isfinite(x).all() for x in o + r + p)
+
+
+# ---- the named scenarios: the paper's light source -------------------------------------------
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_named_scenarios_have_the_light_source_beyond_the_goal_line(name: str) -> None:
+    from swarm_env.scenarios import LIGHT_SOURCE_BEYOND_GOAL_LINE
+
+    for d_u in (1.0, 0.37, 3.3):
+        s = get_scenario(name, d_u)
+        assert s.goal_point is not None
+        g = np.array(s.goal_dir)
+        q = np.array(s.goal_point)
+        # On the axis, LIGHT_SOURCE_BEYOND_GOAL_LINE d_u beyond the goal line.
+        assert q @ g - s.goal_offset == pytest.approx(LIGHT_SOURCE_BEYOND_GOAL_LINE * d_u)
+        assert abs(q @ np.array([-g[1], g[0]])) < 1e-12 * d_u
+        assert s == get_scenario(name).scaled(d_u)
+    env = flocking_v0.parallel_env(n_robots=10, scenario=name)
+    assert env.unwrapped.goal_point is not None
+    assert env.unwrapped.goal_point.tolist() == list(get_scenario(name).goal_point or ())
+    far = flocking_v0.parallel_env(n_robots=10, scenario=name, goal="direction")
+    assert far.unwrapped.goal_point is None
+    assert far.unwrapped.params.scenario == get_scenario(name).at_infinity()
+    assert far.unwrapped.goal == "direction" and env.unwrapped.goal == "point"
+
+
+def test_direction_keyword_keeps_the_scenarios_units() -> None:
+    far = flocking_v0.parallel_env(n_robots=10, scenario="fig9", d_u=2.0, goal="direction")
+    assert far.unwrapped.params.scenario == get_scenario("fig9", 2.0).at_infinity()
+    assert far.unwrapped.params.sensing_radius == 7.0
