@@ -159,7 +159,9 @@ class FlockingEnv(ParallelEnv):
     {arguments}
 
     ## Version History
-    * v0: initial release.
+    * v0: initial release. The named scenarios' light source became a point (their
+      ``goal_point``; ``goal="direction"`` keeps the direction at infinity): the goal slot
+      holds each robot's own direction to it, in the same layout (docs/goal.md).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
