@@ -27,7 +27,15 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, cast
 
-from swarm_env.checks import as_choice, as_float, as_int, as_pair, check_known, is_real
+from swarm_env.checks import (
+    as_choice,
+    as_float,
+    as_int,
+    as_pair,
+    check_known,
+    did_you_mean,
+    is_real,
+)
 from swarm_env.scenarios import SCENARIOS, Scenario, get_scenario
 
 ACTIVATIONS = ("synchronous", "asynchronous")
@@ -54,6 +62,8 @@ COORDINATE_LIMIT_DU = 1e9
 # Caps on K and L: an observation of 2 + 3K + L floats per robot stays a practical policy
 # input, and 4096 rays (0.09° apart) resolve far more than obstacle edges need.
 MAX_NEIGHBORS = 4096
+# n_neighbors="all": K = N − 1, every other robot (those within SB fill the slots).
+NEIGHBORS_ALL = "all"
 MAX_LIDAR_RAYS = 4096
 # A cap on N that no memory could hold anyway (10^9 robots need terabytes), so that every
 # later check computes with ordinary numbers.
@@ -86,16 +96,26 @@ def memory_limit() -> int | None:
     memory; None (no check) where neither is known."""
     text = os.environ.get(MEMORY_LIMIT_ENV)
     if text is not None:
-        try:
-            return int(float(text))
-        except ValueError:
-            raise ValueError(
-                f"{MEMORY_LIMIT_ENV} must be a number of bytes, got {text!r}"
-            ) from None
+        return _memory_limit_of(text)
     try:
         return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
     except (AttributeError, ValueError, OSError):
         return None
+
+
+def _memory_limit_of(text: str) -> int:
+    """The value of ``SWARM_ENV_MEMORY_LIMIT``: a finite number of bytes >= 1 (``8e9``,
+    ``8000000000``), as an int; else ``ValueError`` naming the variable. ``inf``, ``nan``,
+    ``1e400`` (inf as a float), zero, negatives, an empty value and words are refused: a
+    limit that no world, or every world, passes is a mistake, not a setting."""
+    allowed = "a number of bytes, finite and >= 1 (e.g. 8e9; unset it for the physical memory)"
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 1):
+        raise ValueError(f"{MEMORY_LIMIT_ENV} must be {allowed}, got {text!r}")
+    return int(value)
 
 
 def _gigabytes(n: float) -> str:
@@ -247,7 +267,10 @@ class FlockingParams:
         frame: ``"goal"`` (each robot's x axis points along the goal direction) or
             ``"random"`` (each robot's frame is rotated by its own random angle, drawn at
             reset: no common compass).
-        n_neighbors: K, the number of nearest visible robots in the observation, 2 .. 4096.
+        n_neighbors: K, the number of nearest visible robots in the observation, an int in
+            2 .. 4096, or ``"all"``: K = N − 1 (at least 2), fixed at construction, so every
+            robot within SB is observed and the observation keeps a fixed size (``repr``
+            shows ``n_neighbors='all' (K=N−1)``; ``replace(n_robots=...)`` derives K again).
         n_lidar_rays: L, the number of lidar rays in the observation, 4 .. 4096.
         safety_distance: robots closer than this are penalised (reward) and counted, in
             [1e-3, 1e3]·d_u; default 0.5·d_u.
@@ -320,7 +343,7 @@ class FlockingParams:
         activation: str = "synchronous",
         activation_prob: float = 0.5,
         frame: str = "goal",
-        n_neighbors: int = 16,
+        n_neighbors: int | str = 16,
         n_lidar_rays: int = 32,
         safety_distance: float | None = None,
         du_tolerance: float = 0.1,
@@ -356,7 +379,7 @@ class FlockingParams:
         put(self, "activation", as_choice("activation", activation, ACTIVATIONS))
         put(self, "activation_prob", as_float("activation_prob", activation_prob, gt=0, le=1))
         put(self, "frame", as_choice("frame", frame, FRAMES))
-        put(self, "n_neighbors", as_int("n_neighbors", n_neighbors, ge=2, le=MAX_NEIGHBORS))
+        put(self, "n_neighbors", _as_n_neighbors(n_neighbors, self.n_robots))
         put(self, "n_lidar_rays", as_int("n_lidar_rays", n_lidar_rays, ge=4, le=MAX_LIDAR_RAYS))
         put(self, "du_tolerance", as_float("du_tolerance", du_tolerance, gt=0, lt=0.5))
         put(self, "reward_weights", RewardWeights.from_any(reward_weights))
@@ -381,7 +404,26 @@ class FlockingParams:
         inputs.update({name: None for name, value in lengths.items() if value is None})
         if not isinstance(scenario, Scenario):
             inputs["scenario"] = scenario
+        if isinstance(n_neighbors, str):  # "all": K derived again from n_robots
+            inputs["n_neighbors"] = NEIGHBORS_ALL
         put(self, "_inputs", inputs)
+
+    def __repr__(self) -> str:
+        """The dataclass repr, with ``n_neighbors='all' (K=...)`` when K was asked as
+        ``"all"``."""
+        parts = []
+        for name in self.names():
+            text = f"{name}={getattr(self, name)!r}"
+            if name == "n_neighbors" and self.n_neighbors_spec == NEIGHBORS_ALL:
+                text = f"n_neighbors={NEIGHBORS_ALL!r} (K={self.n_neighbors})"
+            parts.append(text)
+        return f"{type(self).__name__}({', '.join(parts)})"
+
+    @property
+    def n_neighbors_spec(self) -> int | str:
+        """``n_neighbors`` as asked: ``"all"``, or the int K."""
+        inputs = cast("dict[str, Any]", self.__dict__["_inputs"])
+        return cast("int | str", inputs["n_neighbors"])
 
     def _check_extent(self) -> None:
         """Refuse a scenario whose coordinates (or whose start box for N robots) reach
@@ -494,6 +536,27 @@ class FlockingParams:
         edges = sum(len(ob.vertices) for ob in self.scenario.obstacles)
         per_edge = _BYTES_PER_EDGE + _BYTES_PER_EDGE_RAY * rays
         return self.n_robots * per_robot + edges * per_edge
+
+
+def _as_n_neighbors(value: object, n_robots: int) -> int:
+    """K from ``n_neighbors``: an int in [2, MAX_NEIGHBORS], or ``"all"`` for N − 1 (at
+    least 2, so that the reward's triangle has its two slots), which must not exceed
+    MAX_NEIGHBORS either."""
+    allowed = f"an int in [2, {MAX_NEIGHBORS}] or {NEIGHBORS_ALL!r} (K = n_robots − 1)"
+    if isinstance(value, str):
+        if value != NEIGHBORS_ALL:
+            hint = did_you_mean(value.strip().lower(), [NEIGHBORS_ALL]) or did_you_mean(
+                value, [NEIGHBORS_ALL]
+            )
+            raise ValueError(f"n_neighbors must be {allowed}, got {value!r}{hint}")
+        k = max(n_robots - 1, 2)
+        if k > MAX_NEIGHBORS:
+            raise ValueError(
+                f"n_neighbors={NEIGHBORS_ALL!r} means K = n_robots − 1 = {k} for n_robots="
+                f"{n_robots}, more than {MAX_NEIGHBORS}: give n_neighbors as an int"
+            )
+        return k
+    return as_int("n_neighbors", value, ge=2, le=MAX_NEIGHBORS, hint=f"or {NEIGHBORS_ALL!r}")
 
 
 def _as_obs_noise(value: object) -> tuple[float, float]:
