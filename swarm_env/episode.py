@@ -10,6 +10,7 @@ because it needs nothing above the environment: a policy is anything that satisf
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,8 +50,13 @@ class EpisodeRecord:
     neighbor_histogram: list[list[int]] = field(default_factory=list)
     mean_neighbors_at_du: list[float] = field(default_factory=list)
     n_components: list[int] = field(default_factory=list)
+    # Per record, the change of the swarm count explained by the robots that failed since the
+    # previous record (0 at the reset and without failures; see n_components_motion).
+    failure_swarm_changes: list[int] = field(default_factory=list)
     six_neighbors: list[int] = field(default_factory=list)
-    hexatic_order: list[float] = field(default_factory=list)
+    hexatic_order: list[float] = field(default_factory=list)  # = psi6_local
+    psi6_six_nearest: list[float] = field(default_factory=list)
+    psi6_global: list[float] = field(default_factory=list)
     largest_swarm_aspect_ratio: list[float] = field(default_factory=list)
     close_pairs: list[int] = field(default_factory=list)
     distance_matrix_error: list[float] = field(default_factory=list)
@@ -72,8 +78,20 @@ class EpisodeRecord:
     inside_obstacle: int = 0
     final_positions: np.ndarray | None = None  # world positions after the last step
 
-    def append(self, metrics: dict[str, Any], behavior_counts: Sequence[int]) -> None:
+    def append(
+        self,
+        metrics: dict[str, Any],
+        behavior_counts: Sequence[int],
+        failure_swarm_change: int = 0,
+    ) -> None:
+        """Record one state: its ``metrics()`` dict, the policy's behaviour counts, and the
+        change of the swarm count the failures since the last record explain (``run_episode``
+        computes it; 0 without failures). A metrics dict without the ψ6 keys of
+        ``psi6_six_nearest`` and ``psi6_global`` records NaN for them."""
         self.t.append(int(metrics["t"]))
+        self.failure_swarm_changes.append(int(failure_swarm_change))
+        for key in ("psi6_six_nearest", "psi6_global"):
+            getattr(self, key).append(float(metrics.get(key, math.nan)))
         self.neighbor_histogram.append([int(v) for v in metrics["neighbor_histogram"]])
         for key in (
             "mean_neighbors_at_du",
@@ -97,10 +115,31 @@ class EpisodeRecord:
         self.behavior_counts.append([int(v) for v in behavior_counts])
 
     @property
+    def psi6_local(self) -> list[float]:
+        """ψ6 over the neighbours within 1.2·d_u per record: ``hexatic_order`` (the same
+        numbers, ``metrics.psi6_local``), under the ψ6 family's name."""
+        return self.hexatic_order
+
+    @property
     def n_components_smoothed(self) -> list[int]:
         """The swarm count with hysteresis: ``metrics.debounced_counts(n_components, t,
         metrics.SPLIT_HOLD_STEPS)``, a change accepted once it has held 10 steps."""
         return M.debounced_counts(self.n_components, self.t, M.SPLIT_HOLD_STEPS).tolist()
+
+    @property
+    def n_components_motion(self) -> list[int]:
+        """The swarm count with the changes explained by failures taken out: record k holds
+        ``n_components[k] − Σ_{m <= k} failure_swarm_changes[m]``, so it changes only where
+        the live robots' motion changes the count. Between two records, the change of the
+        count is split in two: first the robots that failed in between are removed where
+        they stood at the earlier record (``failure_swarm_changes``: a failed robot that
+        bridged two groups leaves two swarms, one that was alone leaves one fewer), then the
+        survivors move (what is left). ``split_merge_events`` of this series are the splits
+        and merges of the live swarm; it equals ``n_components`` when no robot failed."""
+        if not any(self.failure_swarm_changes):
+            return list(self.n_components)
+        explained = np.cumsum(self.failure_swarm_changes, dtype=np.int64)
+        return (np.asarray(self.n_components, dtype=np.int64) - explained).tolist()
 
     def summary(self) -> dict[str, Any]:
         """Scalar results of the episode.
@@ -109,14 +148,19 @@ class EpisodeRecord:
         (``metrics.split_merge_events_debounced`` with ``SPLIT_HOLD_STEPS`` = 10 steps over
         the recorded ``t``): a split that re-joins within 10 steps (link flicker) counts
         nothing. ``raw_splits`` and ``raw_merges`` count every change of the recorded count
-        (``metrics.split_merge_events``). ``final_n_components`` and ``max_n_components``
-        are of the raw count, ``final_n_components_smoothed`` of the smoothed one; the
-        other ``final_*`` values are those of the last recorded state (``final_order_parameter``
-        and ``final_velocity_mismatch`` of its last step's displacements).
+        (``metrics.split_merge_events``). Both are of ``n_components_motion``: a change of
+        the count that robot failures explain (a failed robot leaving is no split, nor its
+        removal a merge) is not an event; without failures that series is
+        ``n_components``. ``final_n_components`` and ``max_n_components`` are of the raw
+        count, ``final_n_components_smoothed`` of the smoothed one (failures included: the
+        swarms there are); the other ``final_*`` values are those of the last recorded
+        state (``final_order_parameter`` and ``final_velocity_mismatch`` of its last step's
+        displacements; ``final_psi6_local`` is ``final_hexatic_order``).
         """
-        raw_splits, raw_merges = M.split_merge_events(self.n_components)
+        motion = self.n_components_motion
+        raw_splits, raw_merges = M.split_merge_events(motion)
         smoothed = self.n_components_smoothed
-        splits, merges = M.split_merge_events(smoothed)
+        splits, merges = M.split_merge_events_debounced(motion, self.t, M.SPLIT_HOLD_STEPS)
         arrival = np.asarray(self.arrival_fraction)
         reached = np.flatnonzero(arrival >= 0.9)
         final_hist = self.neighbor_histogram[-1]
@@ -139,6 +183,9 @@ class EpisodeRecord:
             "raw_merges": raw_merges,
             "final_six_neighbors": self.six_neighbors[-1],
             "final_hexatic_order": self.hexatic_order[-1],
+            "final_psi6_local": self.hexatic_order[-1],
+            "final_psi6_six_nearest": _last(self.psi6_six_nearest),
+            "final_psi6_global": _last(self.psi6_global),
             "final_largest_swarm_aspect_ratio": self.largest_swarm_aspect_ratio[-1],
             "final_close_pairs": self.close_pairs[-1],
             "final_deviation_energy": self.deviation_energy[-1],
@@ -156,6 +203,11 @@ class EpisodeRecord:
                 float(self.t[reached[0]] * self.dt) if len(reached) else None
             ),
         }
+
+
+def _last(series: Sequence[float]) -> float:
+    """The last value of a series, NaN if it is empty (a record built by hand without it)."""
+    return float(series[-1]) if len(series) else math.nan
 
 
 def run_episode(
@@ -190,6 +242,10 @@ def run_episode(
     n_behaviors = len(getattr(policy, "behaviors", ()))
     rec.append(raw.metrics(), [0] * n_behaviors)
     totals = np.zeros(n_behaviors, dtype=np.int64)
+    # With failures: who was alive, and where every robot stood, at the last record.
+    was: tuple[np.ndarray, np.ndarray] | None = None
+    if p.failure_rate > 0.0:
+        was = (raw.world.alive.copy(), raw.world.positions.copy())
     extra = set(record_at)
     frames: list[np.ndarray] = []
     if frame_every:
@@ -219,7 +275,15 @@ def run_episode(
         )
         totals += counts
         if raw.t % record_every == 0 or raw.t in extra or not env.agents:
-            rec.append(raw.metrics(), counts.tolist())
+            change = 0
+            if was is not None and not np.array_equal(world.alive, was[0]):
+                # The swarms the survivors formed where they stood at the last record, less
+                # the count then: the change the failures explain (n_components_motion).
+                before = M.n_components(was[1][world.alive], p.link_distance)
+                change = before - rec.n_components[-1]
+            rec.append(raw.metrics(), counts.tolist(), change)
+            if was is not None:
+                was = (world.alive.copy(), world.positions.copy())
         if frame_every and (raw.t % frame_every == 0 or not env.agents):
             colors = None
             if behavior is not None:

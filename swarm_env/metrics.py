@@ -50,6 +50,7 @@ _MIN_DISPLACEMENT = 1e-12
 
 __all__ = [
     "INTERACTION_RANGE_DU",
+    "PSI6_NEAREST",
     "SPLIT_HOLD_STEPS",
     "arrival_fraction",
     "close_pairs",
@@ -71,6 +72,12 @@ __all__ = [
     "obstacle_distances",
     "order_parameter",
     "pair_distances_within",
+    "psi6_global",
+    "psi6_global_modulus",
+    "psi6_local",
+    "psi6_mean_modulus",
+    "psi6_per_robot",
+    "psi6_six_nearest",
     "relative_connectivity",
     "six_neighbor_count",
     "split_merge_events",
@@ -366,8 +373,11 @@ def _hexatic_radius(d_u: float, radius_factor: float) -> float:
     return as_float("radius_factor·d_u", factor * du, gt=0, le=_MAX_LENGTH)
 
 
-def _hexatic_from_pairs(pos: FloatArray, pairs: Pairs, r: float) -> FloatArray:
-    """``hexatic_per_robot`` from the pairs within a radius >= r."""
+def _bond_sums_from_pairs(
+    pos: FloatArray, pairs: Pairs, r: float
+) -> tuple[IntArray, FloatArray, FloatArray]:
+    """Per robot, over its neighbours at ``0 < dist <= r`` (from the pairs within a radius
+    >= r): their number n_i and the real and imaginary parts of Σ_j exp(6i·θ_ij)."""
     i, j, dist = _subset(pairs, r)
     apart = dist > 0
     i, j, dist = i[apart], j[apart], dist[apart]
@@ -379,11 +389,148 @@ def _hexatic_from_pairs(pos: FloatArray, pairs: Pairs, r: float) -> FloatArray:
     count = np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
     re = np.bincount(i, z.real, minlength=n) + np.bincount(j, z.real, minlength=n)
     im = np.bincount(i, z.imag, minlength=n) + np.bincount(j, z.imag, minlength=n)
-    out = np.full(n, np.nan)
+    return count.astype(np.intp), np.asarray(re, np.float64), np.asarray(im, np.float64)
+
+
+def _hexatic_from_pairs(pos: FloatArray, pairs: Pairs, r: float) -> FloatArray:
+    """``hexatic_per_robot`` from the pairs within a radius >= r."""
+    count, re, im = _bond_sums_from_pairs(pos, pairs, r)
+    out = np.full(len(pos), np.nan)
     ok = count >= _HEXATIC_MIN_NEIGHBORS
     # |mean| <= 1 exactly; clip the rounding of a perfect lattice (1 + 1e-16).
     out[ok] = np.minimum(np.hypot(re[ok], im[ok]) / count[ok], 1.0)
     return out
+
+
+# ---- the ψ6 family: local, over the six nearest, global ---------------------------------------
+Psi6Neighbors = Literal["radius", "six_nearest"]
+PSI6_NEAREST = 6
+"""The number of nearest robots of ``psi6_per_robot(..., neighbors="six_nearest")``."""
+
+
+def psi6_per_robot(
+    positions: ArrayLike,
+    d_u: float = 1.0,
+    *,
+    neighbors: Psi6Neighbors = "radius",
+    radius_factor: float = 1.2,
+) -> NDArray[np.complex128]:
+    """Per-robot complex bond-orientational order ψ6_i = (1/n_i) Σ_j exp(6i·θ_ij).
+
+    Definition: θ_ij is the angle of ``p_j − p_i`` from the world's x axis; j runs over
+    robot i's neighbours, n_i of them:
+
+    - ``neighbors="radius"`` (default): the robots j ≠ i with ``0 < dist <=
+      radius_factor·d_u`` (the neighbours of ``hexatic_per_robot``, whose value is
+      ``|ψ6_i|``, the same sums);
+    - ``neighbors="six_nearest"``: the ``PSI6_NEAREST`` = 6 nearest other robots, however
+      far (fewer if N ≤ 6; ties in distance in the k-d tree's order), less any at distance
+      0 (no direction). ``d_u`` and ``radius_factor`` are not used.
+
+    ψ6_i is NaN (NaN + NaN·i) for a robot with n_i < 3, as in ``hexatic_per_robot``. Its
+    modulus is in [0, 1] and does not depend on the axis; its phase 6·(the lattice's
+    orientation) does, which is what the global order ``psi6_global`` compares between
+    robots. Known answers: modulus 1 for an interior robot of a triangular lattice at
+    spacing d_u, either way (its bonds are multiples of 60° apart); an edge robot of a
+    perfect hexagonal patch keeps 1 with the radius (its bonds within 1.2·d_u are lattice
+    bonds) but has 1/3 with the six nearest (4 bonds at d_u and 2 at √3·d_u, 30° off the
+    lattice: (4 − 2)/6). An interior robot of a square lattice has 0 with the radius (4
+    bonds 90° apart: e^{6iθ} = 1, −1, 1, −1) and 0 or 1/3 with the six nearest (those 4
+    and 2 of the 4 diagonal ones, tied in distance: e^{6iθ} = ∓i, which cancel or not by
+    the tie order).
+
+    Args:
+        positions: ``(N, 2)`` robot positions.
+        d_u: the uniform distance, > 0 (for the radius).
+        neighbors: ``"radius"`` or ``"six_nearest"``.
+        radius_factor: the neighbour radius in units of d_u, > 0 (for the radius).
+
+    Returns:
+        ``(N,)`` complex128, NaN where undefined.
+    """
+    pos = _as_positions(positions)
+    if neighbors == "radius":
+        r = _hexatic_radius(d_u, radius_factor)
+        return _psi6_radius(pos, pair_distances_within(pos, r), r)
+    if neighbors == "six_nearest":
+        return _psi6_six_nearest(pos)
+    raise ValueError(f"neighbors must be 'radius' or 'six_nearest', got {neighbors!r}")
+
+
+def _psi6_from_sums(count: IntArray, re: FloatArray, im: FloatArray) -> NDArray[np.complex128]:
+    out = np.full(len(count), complex(math.nan, math.nan))
+    ok = count >= _HEXATIC_MIN_NEIGHBORS
+    out[ok] = (re[ok] + 1j * im[ok]) / count[ok]
+    return out
+
+
+def _psi6_radius(pos: FloatArray, pairs: Pairs, r: float) -> NDArray[np.complex128]:
+    """``psi6_per_robot(neighbors="radius")`` from the pairs within a radius >= r."""
+    return _psi6_from_sums(*_bond_sums_from_pairs(pos, pairs, r))
+
+
+def _psi6_six_nearest(pos: FloatArray) -> NDArray[np.complex128]:
+    """``psi6_per_robot(neighbors="six_nearest")``: one k-d tree query of the 7 nearest."""
+    n = len(pos)
+    if n < 2:
+        return np.full(n, complex(math.nan, math.nan))
+    everyone = np.arange(n, dtype=np.intp)
+    idx, dist = _k_nearest_others(cKDTree(pos), pos, everyone, PSI6_NEAREST, math.inf)
+    ok = (idx >= 0) & (dist > 0)
+    rows, cols = np.nonzero(ok)
+    d = pos[idx[rows, cols]] - pos[rows]
+    u = (d[:, 0] + 1j * d[:, 1]) / dist[rows, cols]  # exp(iθ_ij) of the valid slots only
+    u2 = u * u
+    z = np.zeros(ok.shape, dtype=np.complex128)
+    z[rows, cols] = u2 * u2 * u2
+    count = np.count_nonzero(ok, axis=1).astype(np.intp)
+    return _psi6_from_sums(count, z.real.sum(axis=1), z.imag.sum(axis=1))
+
+
+def psi6_mean_modulus(psi: ArrayLike) -> float:
+    """The mean of |ψ6_i| over the robots where ψ6_i is defined; NaN if none is."""
+    z = np.asarray(psi, dtype=np.complex128).reshape(-1)
+    # |mean| <= 1 exactly; clip the rounding of a perfect lattice (1 + 1e-16).
+    return _nanmean(np.minimum(np.abs(z), 1.0))
+
+
+def psi6_global_modulus(psi: ArrayLike) -> float:
+    """|⟨ψ6⟩|: the modulus of the mean of the complex ψ6_i over the robots where it is
+    defined; NaN if none is. In [0, 1]; 1 only when every robot has |ψ6_i| = 1 with one
+    common phase (one lattice orientation across the swarm)."""
+    z = np.asarray(psi, dtype=np.complex128).reshape(-1)
+    z = z[np.isfinite(z)]
+    return float(min(abs(z.mean()), 1.0)) if z.size else math.nan
+
+
+def psi6_local(positions: ArrayLike, d_u: float = 1.0, radius_factor: float = 1.2) -> float:
+    """ψ6 over the neighbours within ``radius_factor·d_u``: the mean of |ψ6_i| of
+    ``psi6_per_robot(neighbors="radius")`` over the robots with >= 3 of them. It is
+    ``hexatic_order`` (the same number, bit for bit: the same sums), under the ψ6 family's
+    name; ``summary`` gives it as both ``hexatic_order`` and ``psi6_local``."""
+    return hexatic_order(positions, d_u, radius_factor)
+
+
+def psi6_six_nearest(positions: ArrayLike) -> float:
+    """ψ6 over each robot's six nearest robots: the mean of |ψ6_i| of
+    ``psi6_per_robot(neighbors="six_nearest")`` over the robots where it is defined (N >=
+    4; NaN below). 1 for the interior of a triangular lattice; an edge robot scores 1/3
+    (its six nearest reach into the second shell), so a perfect hexagonal patch of 91
+    robots scores (61 + 30/3)/91 = 0.780, its 61 interior robots 1 each: a finite patch
+    cannot reach 1. About 0.37 for a uniform random gas, 0.14 for a 10 × 10 square
+    lattice."""
+    return psi6_mean_modulus(psi6_per_robot(positions, neighbors="six_nearest"))
+
+
+def psi6_global(positions: ArrayLike) -> float:
+    """The global bond-orientational order |⟨ψ6⟩|: ``psi6_global_modulus`` of
+    ``psi6_per_robot(neighbors="six_nearest")``, the modulus of the mean over robots of the
+    complex ψ6_i over the six nearest. 1 for a perfect triangular lattice at any rotation
+    (a rotation by α multiplies every ψ6_i by e^{6iα}) over its interior robots; over a
+    whole finite patch it is lowered by the edge robots as ``psi6_six_nearest`` is (a perfect
+    91-robot hexagon: 0.780 at any rotation). Small for a random gas (about 1/√N: 0.06 at
+    N = 100) and for patches of lattice at different orientations (their phases cancel)."""
+    return psi6_global_modulus(psi6_per_robot(positions, neighbors="six_nearest"))
 
 
 # ---- close pairs -----------------------------------------------------------------------------
@@ -1138,6 +1285,10 @@ def summary(
     - ``six_neighbors``: ``six_neighbor_count`` (robots with exactly 6 at d_u);
     - ``hexatic_order``: ``hexatic_order`` (mean ψ6 over robots with >= 3 robots within
       1.2·d_u; NaN if none);
+    - ``psi6_local``: ``psi6_local``, the same number as ``hexatic_order`` (ψ6 over the
+      neighbours within 1.2·d_u), under the ψ6 family's name;
+    - ``psi6_six_nearest``: ``psi6_six_nearest`` (mean |ψ6_i| over each robot's six nearest);
+    - ``psi6_global``: ``psi6_global`` (|⟨ψ6⟩| over the six nearest);
     - ``distance_matrix_error``: ``distance_matrix_error`` (s1 nearest, s2 on the shortest
       path, within SB);
     - ``link_length_error``: ``link_length_error`` with ``link_distance``;
@@ -1180,6 +1331,8 @@ def summary(
     links = _subset(pairs, link)
     counts = _counts_at_du(n, pairs, du, tol)
     n_swarms, labels = _labels(n, links)
+    hexatic = _nanmean(_hexatic_from_pairs(pos, pairs, hexatic_r))
+    psi6_nearest = _psi6_six_nearest(pos)
     progress = math.nan
     if start_positions is not None and goal_dir is not None:
         progress = goal_progress(pos, start_positions, goal_dir)
@@ -1192,7 +1345,10 @@ def summary(
         "neighbor_histogram": neighbor_histogram(counts).tolist(),
         "mean_neighbors_at_du": float(counts.mean()) if n else math.nan,
         "six_neighbors": int(np.count_nonzero(counts == 6)),
-        "hexatic_order": _nanmean(_hexatic_from_pairs(pos, pairs, hexatic_r)),
+        "hexatic_order": hexatic,
+        "psi6_local": hexatic,
+        "psi6_six_nearest": psi6_mean_modulus(psi6_nearest),
+        "psi6_global": psi6_global_modulus(psi6_nearest),
         "distance_matrix_error": distance_matrix_error(pos, sb, du),
         "link_length_error": _link_error(links, du),
         "n_components": n_swarms,
