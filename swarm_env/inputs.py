@@ -8,7 +8,8 @@ so the same input is accepted or refused the same way through either:
   float64 (an ``int`` as large as ``10**20`` too; an action is then clipped as usual).
   ``bool``, complex, string, ``None`` and any other object are refused, alone or mixed with
   numbers, and so are NaN, ±inf and integers too large for a float64.
-- **An action** is two real numbers (shape ``(2,)``), finite.
+- **An action** is two real numbers (shape ``(2,)``), finite. A failed robot's action is
+  ignored, whatever it holds (``as_actions(..., live=)``), through either adapter.
 - **Start positions** are an ``(n_robots, 2)`` array of real numbers, finite, at most
   ``FlockingParams.coordinate_limit`` (1e9·d_u) from the origin in each coordinate,
   pairwise distinct and outside every obstacle (the world checks the last, as it holds the
@@ -50,25 +51,70 @@ def _action_fault(value: object) -> str | None:
     return None
 
 
-def as_actions(actions: object, n: int, label: Callable[[int], str], shape: str) -> np.ndarray:
+def as_actions(
+    actions: object,
+    n: int,
+    label: Callable[[int], str],
+    shape: str,
+    live: np.ndarray | None = None,
+) -> np.ndarray:
     """The actions of ``n`` robots as an ``(n, 2)`` float64 array, or a ``ValueError``.
 
     ``actions`` is an ``(n, 2)`` array or a list/tuple of ``n`` actions. ``label(i)`` names
     robot ``i`` in a message (``"robot_3"``, ``"sub-env 4 (world 1, robot 1)"``); ``shape``
     says what the whole batch must be (``"(num_envs, 2) = (6, 2)"``).
+
+    ``live`` (an ``(n,)`` bool mask, or None for all) marks the rows that hold a live
+    robot's action. The other rows belong to failed robots, whose actions the world
+    ignores: whatever they hold (NaN, inf, a string in a list) is neither checked nor
+    kept, and their rows of the result are 0. This is the rule of ``FlockingEnv``, which
+    ignores an action given for a failed agent, so that both adapters refuse and accept
+    the same inputs (docs/environment.md § Action).
     """
     batch = real_array(actions)
-    if batch is not None and batch.shape == (n, 2) and np.isfinite(batch).all():
-        return batch
-    raise ValueError(_actions_fault(actions, batch, n, label, shape))
+    if batch is not None and batch.shape == (n, 2):
+        if live is None:
+            if np.isfinite(batch).all():
+                return batch
+        elif np.isfinite(batch[live]).all():
+            return np.where(live[:, None], batch, 0.0)
+    if live is not None:
+        kept = _live_actions(actions, n, live)
+        if kept is not None:
+            return kept
+    raise ValueError(_actions_fault(actions, batch, n, label, shape, live))
+
+
+def _live_actions(actions: object, n: int, live: np.ndarray) -> np.ndarray | None:
+    """A sequence of ``n`` actions whose live ones are valid, as an ``(n, 2)`` array with
+    zeros in the other rows; None if it is not that."""
+    if isinstance(actions, np.ndarray) and actions.dtype.kind != "O":
+        return None  # a numeric array of another shape: refused by shape
+    if not isinstance(actions, (list, tuple, np.ndarray)) or len(actions) != n:
+        return None
+    out = np.zeros((n, 2))
+    for i in np.flatnonzero(live).tolist():
+        if _action_fault(actions[i]) is not None:
+            return None
+        out[i] = real_array(actions[i])
+    return out
 
 
 def _actions_fault(
-    actions: object, batch: np.ndarray | None, n: int, label: Callable[[int], str], shape: str
+    actions: object,
+    batch: np.ndarray | None,
+    n: int,
+    label: Callable[[int], str],
+    shape: str,
+    live: np.ndarray | None = None,
 ) -> str:
-    """The message for refused actions: the first robot at fault, or the batch's shape."""
+    """The message for refused actions: the first (live) robot at fault, or the batch's
+    shape."""
     if batch is not None and batch.shape == (n, 2):
-        i = int(np.flatnonzero(~np.isfinite(batch).all(axis=1))[0])
+        bad = ~np.isfinite(batch).all(axis=1)
+        if live is not None:
+            bad &= live
+        i = int(np.flatnonzero(bad)[0])
         return f"action of {label(i)} is not finite: {batch[i].tolist()}"
     if isinstance(actions, np.ndarray) and actions.dtype.kind != "O":
         if actions.dtype.kind not in REAL_KINDS:
@@ -81,6 +127,8 @@ def _actions_fault(
     if len(items) != n:
         return f"actions must have shape {shape}, got {len(items)} actions"
     for i, value in enumerate(items):
+        if live is not None and not live[i]:
+            continue
         fault = _action_fault(value)
         if fault is not None:
             return f"action of {label(i)} {fault}"

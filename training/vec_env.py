@@ -27,18 +27,24 @@ follows SB3's ``VecEnv`` contract as ``DummyVecEnv`` does:
   validation in ``swarm_env.inputs``); this class only reshapes, so an input is accepted or
   refused exactly as ``FlockingEnv`` does it, and a refused ``reset``, ``set_options`` or
   ``step`` changes nothing (``reset`` checks and draws every world's start before it resets
-  any).
+  any). A step is one step of every world: the automatic resets of the worlds that ended in
+  it are drawn only once every world has stepped, and applied only if all of them could be
+  drawn; if one cannot (a start region too crowded to place the robots), ``step`` raises
+  ``ValueError`` naming the world, every world has taken the step, and ``step`` then
+  raises ``RuntimeError`` until ``reset()``, which recovers.
 - Robot failures (``failure_rate`` > 0) keep the shapes fixed with frozen rows. A robot
   that fails is ``done`` at its failure step as a termination (``"TimeLimit.truncated":
   False``, so SB3 does not bootstrap; ``"terminal_observation"`` its last observation;
   ``"failed": True``). From then until its world resets, its row is frozen: observation
   zeros (no live robot sees that: the goal slot of a live one is a unit vector), reward 0,
-  terms 0, no contact, action ignored, ``done`` False. When the world ends (truncation, or
-  its last robot failed) every row is ``done``: a live robot truncated as above, a frozen
-  row terminated on its zeros (so the absorbing state's value is trained to 0). With
-  failures on, ``infos[0]["alive"]`` is a bool ``(num_envs,)`` mask of the rows whose
-  returned observation is a live robot's, for learners that mask. A caveat for logs:
-  SB3's ``VecMonitor`` counts a frozen stretch as one more episode (return 0).
+  terms 0, no contact, action ignored (not even checked: a NaN there is accepted, as
+  ``FlockingEnv`` ignores an action given for a failed agent), ``done`` False. When the
+  world ends (truncation, or its last robot failed) every row is ``done``: a live robot
+  truncated as above, a frozen row terminated on its zeros (so the absorbing state's
+  value is trained to 0). With failures on, ``infos[0]["alive"]`` is a bool
+  ``(num_envs,)`` mask of the rows whose returned observation is a live robot's, for
+  learners that mask. A caveat for logs: SB3's ``VecMonitor`` counts a frozen stretch as
+  one more episode (return 0).
 - Rewards are float32 ``(num_envs,)``; dones bool ``(num_envs,)``; ``infos`` a list of
   ``num_envs`` fresh dicts, empty except on truncation and failure.
 - Each reward term (``swarm_env.rewards.TERMS``) is reported once per step for the whole
@@ -201,6 +207,8 @@ class FlockingVecEnv(VecEnv):
         )
         self.obs_dim = self.params.obs_dim
         self._actions: np.ndarray | None = None
+        # Why the last step's automatic reset failed (step refuses until reset()), or None.
+        self._reset_failure: str | None = None
         self.reward_terms: dict[str, np.ndarray] = {}
         self.final_metrics: dict[int, dict[str, Any]] = {}
         self._metrics_worlds = 0
@@ -293,6 +301,7 @@ class FlockingVecEnv(VecEnv):
         obs = np.empty((self.num_envs, self.obs_dim), dtype=np.float32)
         for w, (world, plan) in enumerate(zip(self.worlds, plans, strict=True)):
             obs[w * n : (w + 1) * n] = world.apply_reset(plan)
+        self._reset_failure = None
         self._reset_seeds()
         self._reset_options()
         # The keys of a step's infos[0], each term 0.0 and no contact: no step has been taken.
@@ -309,10 +318,24 @@ class FlockingVecEnv(VecEnv):
         """Check and store the actions, (num_envs, 2) in each robot's own frame, for
         ``step_wait``. Bad actions raise ``ValueError`` naming the sub-env (the world's
         rule, ``swarm_env.inputs.as_actions``, as ``FlockingEnv`` uses) and change nothing."""
-        self.worlds[0].require_running()  # every world is reset together
+        self._require_running()
+        live = None  # the frozen rows of failed robots: their actions are ignored
+        if not all(world.all_alive for world in self.worlds):
+            live = np.concatenate([world.alive for world in self.worlds])
         self._actions = as_actions(
-            actions, self.num_envs, self._sub_env, f"(num_envs, 2) = ({self.num_envs}, 2)"
+            actions, self.num_envs, self._sub_env, f"(num_envs, 2) = ({self.num_envs}, 2)", live
         )
+
+    def _require_running(self) -> None:
+        """RuntimeError unless every world is under way: before the first ``reset()``, or
+        after an automatic reset failed (then the VecEnv waits for ``reset()``)."""
+        if self._reset_failure is not None:
+            raise RuntimeError(
+                f"{self._reset_failure}; the step was taken by every world, the world(s) "
+                "that ended wait for a reset: call reset()"
+            )
+        for world in self.worlds:  # every world is reset together: one check for most
+            world.require_running()
 
     def _sub_env(self, i: int) -> str:
         """Sub-env ``i`` as an error message names it."""
@@ -339,6 +362,7 @@ class FlockingVecEnv(VecEnv):
         final: dict[int, dict[str, Any]] = {}
         failures = self.params.failure_rate > 0.0
         alive = np.ones(self.num_envs, dtype=bool) if failures else None
+        ended: list[int] = []  # the worlds to reset, once every world has stepped
         for w, world in enumerate(self.worlds):
             block = slice(w * n, (w + 1) * n)
             dead_before = None if world.all_alive else ~world.alive
@@ -364,7 +388,7 @@ class FlockingVecEnv(VecEnv):
                     infos[block] = self._ended_infos(result, dead_before)
                 if w < self._metrics_worlds:  # scored before the reset replaces the state
                     final[w] = self.envs[w].metrics()
-                obs[block] = world.reset()  # no seed: the world's generator goes on
+                ended.append(w)
             else:
                 obs[block] = result.observations
                 if dead_before is not None:
@@ -381,6 +405,8 @@ class FlockingVecEnv(VecEnv):
                     obs[block][result.failed] = 0.0
                 if alive is not None:
                     alive[block] = world.alive
+        for w, plan in zip(ended, self._plan_resets(ended), strict=True):
+            obs[w * n : (w + 1) * n] = self.worlds[w].apply_reset(plan)
         self.reward_terms = dict(zip(TERMS, terms, strict=True))
         infos[0]["reward_terms"] = self.reward_terms
         infos[0]["contacts"] = contacts
@@ -390,6 +416,30 @@ class FlockingVecEnv(VecEnv):
         if final:
             infos[0]["final_metrics"] = final
         return obs, rewards, dones, infos
+
+    def _plan_resets(self, ended: list[int]) -> list[ResetPlan]:
+        """The automatic resets of the worlds that ended in this step (no seed: each
+        world's generator goes on), all drawn before any is applied. If one cannot be
+        drawn (a start region too crowded to place the robots), the others' draws are
+        given back and ``ValueError`` names the world; every world has then taken the step
+        and the ended ones wait: ``step`` raises ``RuntimeError`` until ``reset()``, which
+        plans every world again (as ``reset()`` always does) and recovers."""
+        plans: list[ResetPlan] = []
+        try:
+            for w in ended:
+                try:
+                    plans.append(self.worlds[w].plan_reset())
+                except ValueError as e:
+                    self._reset_failure = f"the automatic reset of world {w} failed: {e}"
+                    raise ValueError(
+                        f"{self._reset_failure}; every world took this step, and the "
+                        "VecEnv now needs reset()"
+                    ) from None
+        except BaseException:
+            for plan in plans:
+                plan.cancel()
+            raise
+        return plans
 
     @staticmethod
     def _ended_infos(result: StepResult, dead_before: np.ndarray | None) -> list[dict[str, Any]]:
