@@ -266,15 +266,19 @@ def start_ray(address: str | None = None, num_cpus: int | None = None) -> bool:
     """Connect to the cluster at ``address``, or start a local Ray; reuse a running session.
 
     Returns True if this call started (or connected) the session, which its caller then
-    shuts down; False if one was running already."""
+    shuts down; False if one was running already. An ``address`` is reached as
+    ``baselines.fanout.connect_ray`` reaches it, with a timeout: where no Ray answers,
+    ``FanOutError`` (one line naming the address) in seconds, not a wait of minutes."""
     import ray
+
+    from baselines.fanout import connect_ray
 
     # RLlib warns at every build that PPO runs on the new API stack, which is what is meant.
     logging.getLogger("ray.rllib.algorithms.algorithm_config").setLevel(logging.ERROR)
     if ray.is_initialized():
         return False
     if address is not None:
-        ray.init(address=address, logging_level=logging.ERROR, log_to_driver=False)
+        connect_ray(address, logging_level=logging.ERROR, log_to_driver=False)
     else:
         ray.init(
             num_cpus=num_cpus,
@@ -504,9 +508,15 @@ def train_rllib(
 
     torch.set_num_threads(cfg.torch_threads)
     with SignalStop(armed=False):
+        from baselines.fanout import FanOutError
+
         try:
             started = start_ray(ray_address)
-        except (ConnectionError, RuntimeError, ValueError) as e:  # no cluster at the address
+        except FanOutError as e:  # no Ray answers at the address: the message names it
+            from swarm_env.clitools import CommandError
+
+            raise CommandError(str(e)) from None
+        except (ConnectionError, RuntimeError, ValueError) as e:  # a local Ray that cannot start
             from swarm_env.clitools import CommandError
             from training.checkpoints import first_line
 
