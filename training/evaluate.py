@@ -44,7 +44,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from baselines.fanout import RAY_ADDRESS_HELP, FanOutError, TaskError, check_mode, failure_text
+from baselines.fanout import (
+    RAY_ADDRESS_HELP,
+    FanOutError,
+    Interrupted,
+    TaskError,
+    check_mode,
+    failure_text,
+)
 from baselines.simple import RandomPolicy, ZeroPolicy
 from swarm_env import flocking_v0
 from swarm_env.clitools import (
@@ -74,6 +81,7 @@ from training.harness import (
     EvaluationResults,
     MetricSpec,
     MetricSummary,
+    PolicyFileChanged,
     SpecFactory,
     bootstrap_ci,
     episode_metrics,
@@ -308,10 +316,13 @@ def check_inputs(args: argparse.Namespace) -> Inputs:
     names = output_names(args.scenarios, not args.no_plots, aggregate=bool(plan.methods))
     check_targets(out, [*names, *curves])
     try:
-        # Built here to check them; a worker process rebuilds each from its spec.
-        factories: dict[str, PolicyFactory] = {
-            p.name: SpecFactory(p.spec, policy_from_spec(p.spec)) for p in plan.policies
-        }
+        # Built here to check them; a worker process rebuilds each from its spec, and only
+        # from the file checked here (SpecFactory.fingerprint, taken around this build).
+        factories: dict[str, PolicyFactory] = {}
+        for p in plan.policies:
+            spec_factory = SpecFactory(p.spec)
+            spec_factory.build()
+            factories[p.name] = spec_factory
         probe = flocking_v0.parallel_env(**env_kwargs, scenario=args.scenarios[0])
         try:
             for name, factory in factories.items():
@@ -339,10 +350,12 @@ def write_learning_curves(logdir: Path, out: Path) -> list[Path]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``swarm-env evaluate``. Returns 0 on success, 1 if a policy broke the API (one line
+    naming it), a worker refused a model file that changed after it was checked (one line
     naming it) or an episode failed otherwise (its traceback, then one line naming it);
-    nothing is written then. Raises ``CommandError`` for a bad input, Ray at
-    ``--ray-address`` not reachable included (``swarm_env.cli.main`` prints it as one line
-    and returns 2); argparse errors exit 2."""
+    128 + the signal's number (143) if SIGTERM stopped the episodes (SIGINT: 130, from
+    ``swarm_env.cli``), with every worker stopped; nothing is written then. Raises
+    ``CommandError`` for a bad input, Ray at ``--ray-address`` not reachable included
+    (``swarm_env.cli.main`` prints it as one line and returns 2); argparse errors exit 2."""
     args = build_parser().parse_args(argv)
     inputs = check_inputs(args)
     try:
@@ -364,6 +377,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PolicyError as e:  # a policy broke the API: the message says it all
         print(f"swarm-env evaluate: {e}", file=sys.stderr)
         return 1
+    except PolicyFileChanged as e:  # a worker refused a model file changed since the check
+        print(f"swarm-env evaluate: {e}", file=sys.stderr)
+        return 1
+    except Interrupted as e:  # SIGTERM: the workers are stopped by now, nothing written
+        print(f"swarm-env evaluate: {e}; nothing was written", file=sys.stderr)
+        return e.exit_code
     except TaskError as e:  # anything else: a bug, shown with its traceback
         print(failure_text("swarm-env evaluate", e, (PolicyError,)), file=sys.stderr)
         return 1

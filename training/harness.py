@@ -524,6 +524,38 @@ def plan_evaluation(
     return EvaluationPlan(names, scenario_list, seed_list, kwargs, method_map, label_map)
 
 
+class PolicyFileChanged(ValueError):
+    """A policy's file is not the one that was checked when the command started: a worker
+    refused to load it (or it changed while it was loaded). The message names the policy,
+    the file and both digests, and says to run the command again."""
+
+    def __init__(self, spec: str, where: str, expected: str | None, found: str | None) -> None:
+        def short(digest: str | None) -> str:
+            if digest is None or digest == _MISSING:
+                return "missing"
+            return "sha256 " + digest.removeprefix("sha256:")[:12] + "…"
+
+        super().__init__(
+            f"policy {spec!r}: {where} changed after it was checked ({short(expected)} "
+            f"then, {short(found)} now); nothing is scored from it: run the command again"
+        )
+        self.spec, self.where, self.expected, self.found = spec, where, expected, found
+
+    def __reduce__(self) -> tuple[Any, ...]:  # raised in a worker, re-raised here
+        return (type(self), (self.spec, self.where, self.expected, self.found))
+
+
+_MISSING = "missing"  # the digest of a file that cannot be read
+
+
+def _fingerprint(spec: str) -> str | None:
+    """``training.leaderboard.spec_fingerprint``: the SHA-256 of what ``spec`` loads, or
+    None for a spec that loads no file."""
+    from training.leaderboard import spec_fingerprint
+
+    return spec_fingerprint(spec)
+
+
 _BUILT: dict[str, PolicyFactory] = {}
 _BUILT_KEEP = 8  # factories a worker process keeps (each may hold a model)
 
@@ -542,6 +574,13 @@ class SpecFactory:
     (``absolute_spec``), so that a worker whose working folder differs (a Ray worker runs
     in the raylet's) loads the same file; ``spec``, its name in ``repr`` and messages, is
     the spec as given.
+
+    A worker loads only the file that was checked here: the instance keeps the SHA-256 of
+    what its spec loads (``training.leaderboard.spec_fingerprint``: the model and the run
+    config beside it, or an RLlib checkpoint's files) as it was when the factory was built
+    here (taken before and after the load, so a file that changed during it is refused
+    too; for a ``factory`` given built, taken when the instance is made), and a worker
+    refuses to build from a file whose digest differs (``PolicyFileChanged``).
     """
 
     def __init__(self, spec: str, factory: PolicyFactory | None = None) -> None:
@@ -552,6 +591,8 @@ class SpecFactory:
         self._token = uuid.uuid4().hex
         self._factory = factory
         self._sent = False  # an unpickled copy: its builds are shared through ``_BUILT``
+        # The digest of the files the factory was built from (None: no file, or not built).
+        self.fingerprint = _fingerprint(self.spec) if factory is not None else None
 
     @staticmethod
     def absolute_spec(spec: str) -> str:
@@ -583,7 +624,19 @@ class SpecFactory:
         if self._factory is None:
             built = _BUILT.get(self._token) if self._sent else None
             if built is None:
-                built = policy_from_spec(self._where if self._sent else self.spec)
+                where = self._where if self._sent else self.spec
+                try:
+                    before = _fingerprint(where)
+                except (FileNotFoundError, ValueError):  # policy_from_spec says why
+                    before = _MISSING
+                if self._sent and self.fingerprint is not None and before != self.fingerprint:
+                    raise PolicyFileChanged(self.spec, self._where, self.fingerprint, before)
+                built = policy_from_spec(where)
+                after = _fingerprint(where)
+                if after != before:  # changed while it loaded: which version is not known
+                    raise PolicyFileChanged(self.spec, self._where, before, after)
+                if not self._sent:
+                    self.fingerprint = after
                 if self._sent:
                     if len(_BUILT) >= _BUILT_KEEP:
                         del _BUILT[next(iter(_BUILT))]  # the oldest
@@ -594,13 +647,22 @@ class SpecFactory:
     def __call__(self, env: Any) -> Policy:
         return self.build()(env)
 
-    def __getstate__(self) -> dict[str, str]:
-        # Never the built factory; the spec to build from has an absolute path.
-        return {"spec": self.spec, "where": self._where, "token": self._token}
+    def __getstate__(self) -> dict[str, str | None]:
+        # Never the built factory; the spec to build from has an absolute path, and the
+        # digest of the files checked here.
+        return {
+            "spec": self.spec,
+            "where": self._where,
+            "token": self._token,
+            "fingerprint": self.fingerprint,
+        }
 
-    def __setstate__(self, state: dict[str, str]) -> None:
-        self.spec, self._token, self._factory = state["spec"], state["token"], None
-        self._where = state.get("where", self.spec)
+    def __setstate__(self, state: dict[str, str | None]) -> None:
+        spec, token = state["spec"], state["token"]
+        assert spec is not None and token is not None
+        self.spec, self._token, self._factory = spec, token, None
+        self._where = state.get("where") or self.spec
+        self.fingerprint = state.get("fingerprint")
         self._sent = True
 
     def __repr__(self) -> str:
@@ -682,6 +744,8 @@ def run_episodes(
     except TaskError as e:
         if isinstance(e.cause, PolicyError):
             raise PolicyError(f"{e.cause} (episode {e.label})") from e
+        if isinstance(e.cause, PolicyFileChanged):
+            raise e.cause from e
         raise
     for task, rec in zip(tasks, recs, strict=True):
         results.records.setdefault((task.name, task.scenario), []).append(rec)
