@@ -434,10 +434,10 @@ def psi6_per_robot(
     spacing d_u, either way (its bonds are multiples of 60° apart); an edge robot of a
     perfect hexagonal patch keeps 1 with the radius (its bonds within 1.2·d_u are lattice
     bonds) but has 1/3 with the six nearest (4 bonds at d_u and 2 at √3·d_u, 30° off the
-    lattice: (4 − 2)/6). An interior robot of a square lattice has 0 with the radius (4
-    bonds 90° apart: e^{6iθ} = 1, −1, 1, −1) and 0 or 1/3 with the six nearest (those 4
-    and 2 of the 4 diagonal ones, tied in distance: e^{6iθ} = ∓i, which cancel or not by
-    the tie order).
+    lattice: (4 − 2)/6; a corner, 3 at d_u, 2 at √3·d_u and 1 at 2·d_u: (3 − 2 + 1)/6).
+    An interior robot of a square lattice has 0 with the radius (4 bonds 90° apart:
+    e^{6iθ} = 1, −1, 1, −1) and 0 or 1/3 with the six nearest (those 4 and 2 of the 4
+    diagonal ones, tied in distance: e^{6iθ} = ∓i, which cancel or not by the tie order).
 
     Args:
         positions: ``(N, 2)`` robot positions.
