@@ -72,6 +72,11 @@ class ControllerChoices:
             virtual point add ``drift`` along their area direction: deadlocks in
             passages) or "drift" (every robot adds it: the default).
         drift: the added motion along G (or f_max), as a fraction of max_step, in [0, 1].
+        drift_yields: the drift of a robot is cut short where it would bring the robot
+            nearer than drift_yields·d_u to a robot it sees (nearer than it already is, if
+            less), meant to keep robots gathering at a light source from pressing into
+            each other, in (0, 1]; None (the default: 0.9 was measured worse, docs/
+            controller.md §12): the drift is made in full.
         objective: what a robot that sees no obstacle aims at: "configurations" (§4.3's
             max Σ E_i: the free site with the most robots at d_u, ``configurations.py``;
             the default, docs/controller.md §11) or "triangle" (one triangle with the
@@ -105,6 +110,7 @@ class ControllerChoices:
     isolated: str = "goal"
     navigation: str = "drift"
     drift: float = 0.7
+    drift_yields: float | None = None
     objective: str = "configurations"
     site_tolerance: float = 0.1
     site_reach: float = 1.6
@@ -155,6 +161,8 @@ class ControllerChoices:
         )
         put("isolated", as_choice("isolated", self.isolated, ISOLATED_MODES))
         put("navigation", as_choice("navigation", self.navigation, NAVIGATION_READINGS))
+        if self.drift_yields is not None:
+            put("drift_yields", as_float("drift_yields", self.drift_yields, gt=0, le=1))
         put("objective", as_choice("objective", self.objective, OBJECTIVES))
         put("site_tolerance", as_float("site_tolerance", self.site_tolerance, gt=0, lt=0.5))
         put("site_reach", as_float("site_reach", self.site_reach, gt=0))

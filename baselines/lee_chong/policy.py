@@ -37,6 +37,30 @@ MAINTENANCE, PARTITION, UNIFICATION, ISOLATED = 0, 1, 2, 3
 _CHOICE_NAMES = tuple(f.name for f in dataclasses.fields(ControllerChoices))
 
 
+def _yield_fraction(
+    neighbors: ComplexArray, visible: BoolArray, advance: ComplexArray, keep: float
+) -> FloatArray:
+    """The fraction t in [0, 1] of each robot's ``advance`` (N,) it may make without coming
+    nearer than ``keep`` to a robot it sees (or nearer than it already is, if that is
+    less): the largest t with |r_j − t·v| >= min(keep, |r_j|) for every visible r_j (N, K).
+
+    |r − t v|² = |r|² − 2t (r·v) + t²|v|² first reaches c = min(keep, |r|)² at the smaller
+    root of that quadratic; robots behind (r·v <= 0), or that the move passes by, never
+    limit it.
+    """
+    v = advance[:, None]
+    speed2 = np.square(np.abs(advance))[:, None]
+    ahead = (neighbors * np.conj(v)).real  # r·v
+    dist2 = np.square(np.abs(neighbors))
+    room = dist2 - np.minimum(dist2, keep * keep)  # |r|² − c >= 0
+    disc = np.square(ahead) - speed2 * room
+    limits = visible & (ahead > 0) & (disc >= 0) & (speed2 > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (ahead - np.sqrt(np.maximum(disc, 0.0))) / speed2
+    t = np.where(limits, np.clip(t, 0.0, 1.0), 1.0)
+    return t.min(axis=1, initial=1.0)
+
+
 class LeeChongPolicy:
     """The paper's rule controller as a policy: observation in, action out, per robot.
 
@@ -148,7 +172,11 @@ class LeeChongPolicy:
                 pushed = has_robot & (triangle.s1 == VIRTUAL)
             else:  # "hybrid": f_max moves every robot in partition, p_v the leaders elsewhere
                 pushed = has_robot & (obstacle_ahead | (triangle.s1 == VIRTUAL))
-            target = target + np.where(pushed, (choices.drift * params.max_step) * direction, 0.0)
+            advance = np.where(pushed, (choices.drift * params.max_step) * direction, 0.0)
+            if choices.drift_yields is not None:
+                keep = choices.drift_yields * params.d_u
+                advance = advance * _yield_fraction(neighbors, visible, advance, keep)
+            target = target + advance
 
         isolated = ~has_robot
         codes[isolated] = ISOLATED
