@@ -32,7 +32,10 @@ Box = tuple[float, float, float, float]
 # line: goal_point = goal_dir·(goal_offset + LIGHT_SOURCE_BEYOND_GOAL_LINE·d_u) (the paper's
 # "upper center point", §5; ``light_source_point``). The one place the distance is set
 # (docs/goal.md); ``Scenario.at_infinity()`` or the env's ``goal="direction"`` drop it.
-LIGHT_SOURCE_BEYOND_GOAL_LINE = 10.0
+# 60 d_u (the source ~100 d_u from the start: "located at a long distance", §5) was chosen
+# over 10 by measurement (docs/controller.md §12): at 10 the swarm reaches the source within
+# 700 steps and the common drift presses it into a heap (0 robots with six at d_u).
+LIGHT_SOURCE_BEYOND_GOAL_LINE = 60.0
 
 
 @dataclass(frozen=True, eq=False)
