@@ -203,7 +203,10 @@ def plan_reproduce(args: argparse.Namespace) -> ReproducePlan:
     seeds = tuple(distinct(args.seeds or ((0,) if args.quick else DEFAULT_SEEDS), "--seeds"))
     steps = args.max_cycles or (QUICK_STEPS if args.quick else DEFAULT_STEPS)
     fig9_steps = steps if args.quick else max(steps, FIG9_STEPS)
-    dt = FlockingParams().dt
+    try:
+        dt = FlockingParams().dt
+    except ValueError as e:  # e.g. a bad SWARM_ENV_MEMORY_LIMIT
+        raise CommandError(str(e)) from None
     min_steps = round(LATTICE_S / dt) + 1
     if steps < min_steps:
         raise CommandError(

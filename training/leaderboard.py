@@ -103,6 +103,7 @@ from training.policy_specs import (
     PolicyError,
     policy_from_spec,
     resolve_model_path,
+    run_config_files,
 )
 
 EPISODES_FILE = "episodes.jsonl"
@@ -606,7 +607,7 @@ def spec_fingerprint(spec: str) -> str | None:
         _digest_files(digest, ((f.relative_to(root).as_posix(), f) for f in files))
     elif spec.startswith(MODEL_PREFIX) or spec.endswith(".zip"):
         model = resolve_model_path(spec)
-        configs = [model.parent / n for n in ("config.toml", "config.json")]
+        configs = run_config_files(model)  # a checkpoint's are its run's (issue 23, class 2)
         _digest_files(digest, [("model", model)])
         _digest_files(digest, [(c.name, c) for c in configs if c.is_file()])
     else:
