@@ -180,6 +180,8 @@ def test_sigterm_in_one_process_fan_out_is_interrupted() -> None:
     """SIGTERM during a fan-out raises ``Interrupted`` (a KeyboardInterrupt, exit code
     143) and puts the previous handler back."""
     before = signal.getsignal(signal.SIGTERM)
+    if before is not signal.SIG_DFL:  # a runner's own handler: the fan-out leaves it be
+        pytest.skip("SIGTERM has a handler in this test process")
     t0 = time.monotonic()
     with pytest.raises(F.Interrupted) as info:
         F.fan_out(term_self, [1], progress=False)
@@ -187,6 +189,21 @@ def test_sigterm_in_one_process_fan_out_is_interrupted() -> None:
     assert info.value.exit_code == 143 and "SIGTERM" in str(info.value)
     assert isinstance(info.value, KeyboardInterrupt)
     assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_a_callers_own_sigterm_handler_is_left_in_place() -> None:
+    """A caller that handles SIGTERM itself (train's SignalStop, say) keeps its handler
+    during a fan-out; the workers still die with the process."""
+
+    def mine(signum: int, frame: object) -> None:
+        pass
+
+    previous = signal.signal(signal.SIGTERM, mine)
+    try:
+        seen = F.fan_out(lambda k: signal.getsignal(signal.SIGTERM), [0], progress=False)
+        assert seen == [mine] and signal.getsignal(signal.SIGTERM) is mine
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def evaluate_argv(out: Path, *extra: str) -> list[str]:
@@ -295,6 +312,43 @@ def test_connect_ray_refuses_an_address_where_nothing_listens_in_seconds(
         F.FanOutError, match=r"cannot reach Ray at 127\.0\.0\.1:\d+ \(Connection refused\)"
     ):
         F.connect_ray(scheme + dead_address)
+    assert time.monotonic() - t0 < 5
+
+
+def test_connect_ray_gives_up_on_a_silent_address_after_its_timeout() -> None:
+    """A host that drops the connection (a firewall, a machine that is off) is simulated on
+    loopback by a listening socket whose queue is full: its SYNs go unanswered."""
+    pytest.importorskip("ray")
+    with contextlib.ExitStack() as stack:
+        server = stack.enter_context(socket.socket())
+        server.bind(("127.0.0.1", 0))
+        server.listen(0)
+        port = server.getsockname()[1]
+        full = False
+        for _ in range(4):
+            c = stack.enter_context(socket.socket())
+            c.settimeout(0.3)
+            try:
+                c.connect(("127.0.0.1", port))
+            except TimeoutError:
+                full = True
+                break
+        if not full:
+            pytest.skip("this kernel answers a full listen queue")
+        t0 = time.monotonic()
+        with pytest.raises(F.FanOutError, match=r"no answer within 0\.5 s"):
+            F.connect_ray(f"127.0.0.1:{port}", timeout=0.5)
+        assert time.monotonic() - t0 < 3
+
+
+def test_auto_is_checked_at_the_address_ray_would_use(
+    dead_address: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    pytest.importorskip("ray")
+    monkeypatch.setenv("RAY_ADDRESS", dead_address)
+    t0 = time.monotonic()
+    with pytest.raises(F.FanOutError, match=r"--ray-address auto: cannot reach Ray at 127\.0"):
+        F.connect_ray("auto")
     assert time.monotonic() - t0 < 5
 
 

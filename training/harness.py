@@ -592,7 +592,12 @@ class SpecFactory:
         self._factory = factory
         self._sent = False  # an unpickled copy: its builds are shared through ``_BUILT``
         # The digest of the files the factory was built from (None: no file, or not built).
-        self.fingerprint = _fingerprint(self.spec) if factory is not None else None
+        self.fingerprint: str | None = None
+        if factory is not None:
+            try:
+                self.fingerprint = _fingerprint(self.spec)
+            except (FileNotFoundError, ValueError):  # a worker then refuses whatever is there
+                self.fingerprint = _MISSING
 
     @staticmethod
     def absolute_spec(spec: str) -> str:
