@@ -104,6 +104,8 @@ class FlockingWorld:
         self.goal_point = self.scenario.light_source
         # Closer than this to the light source a robot's direction is undefined: it senses G.
         self._goal_tiny = 1e-9 * params.d_u
+        # (positions, directions) of the last sensed_goal() with a goal point.
+        self._goal_seen: tuple[np.ndarray, np.ndarray] | None = None
         self.field = ObstacleField(self.scenario.obstacles)
         self.n_robots = params.n_robots
         # Robots stop this far short of an obstacle boundary, so they stay strictly outside.
@@ -235,11 +237,18 @@ class FlockingWorld:
 
     def sensed_goal(self) -> np.ndarray:
         """The goal direction the robots sense at their current positions, world frame: G
-        (2,) when the light source is at infinity, else each robot's own (N, 2) G_i (a new
-        array). What ``observe`` and the reward use."""
+        (2,) when the light source is at infinity, else each robot's own (N, 2) G_i. What
+        ``observe`` and the reward use; do not write to it."""
         if self.goal_point is None:
             return self.goal_dir
-        return goal_directions(self.positions, self.goal_point, self.goal_dir, self._goal_tiny)
+        # The last observation's directions, if they were taken at these very positions
+        # (the world replaces ``positions`` at every move, never writes into it).
+        seen = self._goal_seen
+        if seen is not None and seen[0] is self.positions:
+            return seen[1]
+        g = goal_directions(self.positions, self.goal_point, self.goal_dir, self._goal_tiny)
+        self._goal_seen = (self.positions, g)
+        return g
 
     def goal_directions(self) -> np.ndarray:
         """(N, 2) float64, world frame: each robot's unit direction to the light source at
@@ -247,7 +256,7 @@ class FlockingWorld:
         RuntimeError before ``reset()``."""
         self.require_reset("goal_directions()")
         g = self.sensed_goal()
-        return np.tile(g, (self.n_robots, 1)) if g.ndim == 1 else g
+        return np.tile(g, (self.n_robots, 1)) if g.ndim == 1 else g.copy()
 
     def observe(self) -> np.ndarray:
         """The current observations (N, obs_dim) float32 (dead robots' rows too: they are
