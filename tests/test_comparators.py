@@ -224,7 +224,9 @@ def test_olfati_open_field_from_the_scenario_start_is_one_swarm() -> None:
     # leaderboard's first seed): one swarm with a low deviation energy. With γ a direction
     # alone (c1_centroid=0) the same episode ends as two swarms: a robot that starts
     # beyond r of everyone is never pulled in (docs/comparators.md).
-    kwargs = {"scenario": "open", "n_robots": 100, "max_cycles": 1000}
+    # With the light source at infinity (the goal at issue 14's time): a light source at a
+    # point draws the far robot in by itself.
+    kwargs = {"scenario": "open", "n_robots": 100, "max_cycles": 1000, "goal": "direction"}
     swarms = {}
     for c1 in (1.0, 0.0):
         env = flocking_v0.parallel_env(**kwargs)
@@ -274,7 +276,10 @@ def test_goal_moves_along_g_in_any_frame() -> None:
     g = (math.cos(2.0), math.sin(2.0))
     action = GoToGoalPolicy(params=PARAMS).act(make_obs([(0.5, 0.0)], goal=g)[None])[0]
     np.testing.assert_allclose(action, g, atol=1e-6)
-    env = flocking_v0.parallel_env(scenario="open", n_robots=10, max_cycles=20, frame="random")
+    # One common G (the light source at infinity), so every robot moves by the same step.
+    env = flocking_v0.parallel_env(
+        scenario="open", n_robots=10, max_cycles=20, frame="random", goal="direction"
+    )
     obs, _ = env.reset(seed=0)
     start = env.unwrapped.world.positions.copy()
     policy = GoToGoalPolicy(env)
