@@ -71,6 +71,11 @@ def policy(reading: str = DEFAULT_READING, **choices: Any) -> LeeChongPolicy:
 # An equilateral triangle with an edge across G: a fixed point of ALGORITHM-1 whose s1 is a
 # real robot (the one at +60° is in A(G)), so any motion is drift alone.
 TRIANGLE = [(0.5, SQ3 / 2), (1.0, 0.0)]
+# Under the default objective (§4.3's configurations, test_configurations.py) a robot that
+# sees no obstacle and sits at its site holds it, with no motion but the drift, and is coded
+# UNIFICATION; under objective="triangle" (the gated, hybrid, path_trigger and
+# bounded_passageways readings) the same robot is in maintenance.
+HELD = UNIFICATION
 # An obstacle ray 60° off G: in the forward field (90°), outside the path cone (15°).
 SIDE_OBSTACLE = lidar_with({round(math.radians(60) / RAY): 2.0})
 
@@ -100,8 +105,8 @@ def test_every_reading_has_a_docs_row() -> None:
 @pytest.fixture(scope="module")
 def batches() -> dict[str, np.ndarray]:
     """fig7 and fig9 observation batches (30 robots) at the reset and after 300 steps of the
-    "gated" reading (the default when these batches were chosen: its states at step 300
-    exercise every reading's difference), when robots see the obstacles."""
+    "gated" reading (the default when these batches were chosen), when robots see the
+    obstacles. Together they exercise every reading's difference."""
     out: dict[str, np.ndarray] = {}
     for scenario in ("fig7", "fig9"):
         env = flocking_v0.parallel_env(scenario=scenario, n_robots=30)
@@ -143,13 +148,16 @@ def test_default_reading_is_the_policy_of_before(batches: dict[str, np.ndarray])
 
 def test_readings_differ_from_default_on_the_env_batches(batches: dict[str, np.ndarray]) -> None:
     """Each reading changes some action on real batches (else it would be a mere alias)."""
-    batch = np.concatenate([batches["fig7@300"], batches["fig9@300"]])
-    base = policy().act(batch)
+    # Every batch: under the light-source goal no robot sees a bounded passageway at step
+    # 300, so bounded_passageways shows on the reset batches alone (7 robots of each).
+    batch = np.concatenate(list(batches.values()))
     # "gated" differs from the default in unification's s1 alone, which these batches do
     # not exercise; test_gated_and_ungated_unification_differ shows it on a hand-made
-    # observation.
+    # observation. Each other reading is compared with the default under the reading's own
+    # objective, so that what differs is the reading's own field, not the objective.
     for name in READINGS:
         if name not in ("default", "gated"):
+            base = policy(objective=READINGS[name].objective).act(batch)
             assert not np.array_equal(policy(name).act(batch), base), name
 
 
@@ -178,12 +186,12 @@ def test_corridor_trigger_is_the_strip_the_robot_sweeps() -> None:
     _, corridor = policy(partition_trigger="corridor").targets(batch)
     _, narrow = policy(partition_trigger="corridor", path_half_width=0.5).targets(batch)
     _, path = policy("path_trigger").targets(batch)
-    assert corridor.tolist() == [PARTITION, MAINTENANCE, PARTITION]
-    assert narrow.tolist() == [MAINTENANCE, MAINTENANCE, PARTITION]
+    assert corridor.tolist() == [PARTITION, HELD, PARTITION]
+    assert narrow.tolist() == [HELD, HELD, PARTITION]
     assert path.tolist() == [MAINTENANCE, MAINTENANCE, PARTITION]
     # Behind the robot nothing triggers, however close to the line.
     behind = obs_row(TRIANGLE, lidar_with({L // 2: 0.5}))[None]
-    assert policy(partition_trigger="corridor").targets(behind)[1].tolist() == [MAINTENANCE]
+    assert policy(partition_trigger="corridor").targets(behind)[1].tolist() == [HELD]
 
 
 def test_partition_range_counts_only_near_obstacles() -> None:
@@ -191,7 +199,7 @@ def test_partition_range_counts_only_near_obstacles() -> None:
     near = obs_row(TRIANGLE, lidar_with(GAPS))  # obstacles at 2 d_u
     batch = np.stack([far, near])
     assert policy().targets(batch)[1].tolist() == [PARTITION, PARTITION]
-    assert policy(partition_range=2.5).targets(batch)[1].tolist() == [MAINTENANCE, PARTITION]
+    assert policy(partition_range=2.5).targets(batch)[1].tolist() == [HELD, PARTITION]
     # Once triggered, the passageways are those of the whole SB: the same as the default's.
     lidar = lidar_with(GAPS).astype(float)[None]
     goal = np.ones(1, dtype=np.complex128)
@@ -287,9 +295,12 @@ def test_hybrid_drives_partition_robots_and_leaders_only() -> None:
     leader = obs_row([(-1.0, 0.0), (-0.5, -SQ3 / 2)])  # nobody in A(G): s1 = p_v
     partition = obs_row(TRIANGLE, SIDE_OBSTACLE)
     batch = np.stack([settled, leader, partition])
-    drift = policy().act(batch)
+    # hybrid keeps one triangle per robot (objective "triangle"): it is compared with the
+    # drift under the same objective. (Under §4.3's objective the leader here holds its
+    # site instead of heading for p_v.)
+    drift = policy(objective="triangle").act(batch)
     hybrid = policy("hybrid").act(batch)
-    leader_drift = policy(navigation="leader_drift").act(batch)
+    leader_drift = policy(navigation="leader_drift", objective="triangle").act(batch)
     assert policy("hybrid").targets(batch)[1].tolist() == [MAINTENANCE, MAINTENANCE, PARTITION]
     # Settled: the default drifts it at 0.7·max_step along G, hybrid leaves it where it is.
     assert drift[0] == pytest.approx([0.7, 0.0], abs=1e-6)
@@ -308,8 +319,12 @@ def test_literal_has_no_drift_at_all() -> None:
     batch = np.stack([settled, partition])
     literal = policy("literal")
     targets, codes = literal.targets(batch)
-    assert codes.tolist() == [MAINTENANCE, PARTITION]
+    assert codes.tolist() == [HELD, PARTITION]
     assert targets[0] == pytest.approx([0.0, 0.0], abs=1e-6)  # float32 input
+    # The same under one triangle per robot, where the settled robot is in maintenance.
+    targets, codes = policy("literal", objective="triangle").targets(batch)
+    assert codes.tolist() == [MAINTENANCE, PARTITION]
+    assert targets[0] == pytest.approx([0.0, 0.0], abs=1e-6)
     # In partition the literal target is the ALGORITHM-1 target alone: the default's
     # target less its drift along f_max.
     drifted, _ = policy().targets(batch)
@@ -366,8 +381,10 @@ def test_unification_trigger_always_acts_inside_one_swarm() -> None:
     ring = [(math.cos(a), math.sin(a)) for a in np.radians(np.arange(0, 360, 60))]
     interior = obs_row(ring)  # six neighbours at d_u: the chain is closed all round
     batch = np.stack([edge, interior])
-    assert policy().targets(batch)[1].tolist() == [MAINTENANCE, MAINTENANCE]
-    always = policy(unification_trigger="always")
+    # The trigger is that of ALGORITHM-1's unification (one triangle per robot); §4.3's
+    # objective, which acts whatever the trigger, is test_configurations.py's subject.
+    assert policy(objective="triangle").targets(batch)[1].tolist() == [MAINTENANCE, MAINTENANCE]
+    always = policy(unification_trigger="always", objective="triangle")
     target, codes = always.targets(batch)
     assert codes.tolist() == [UNIFICATION, MAINTENANCE]
     own = phi_interaction(np.array([1.5 + SQ3 / 2 * 1j]), np.array([1 + 0j]), 0.0, 1.0, 1.0)
@@ -433,7 +450,8 @@ def test_overrides_change_single_fields_of_the_reading() -> None:
     assert policy("path_trigger", path_half_angle=30).choices.path_half_angle == 30.0
     # An override back to the default value gives the default reading's choices.
     assert policy("literal", navigation="drift").choices == READINGS["default"]
-    assert policy("default", unification_gate="other_swarm").choices == READINGS["gated"]
+    gated = policy("default", unification_gate="other_swarm", objective="triangle")
+    assert gated.choices == READINGS["gated"]
     # The drift override acts: a settled maintenance robot under "drift" moves at drift.
     settled = obs_row(TRIANGLE)[None]
     assert policy(drift=0.5).act(settled)[0] == pytest.approx([0.5, 0.0], abs=1e-6)

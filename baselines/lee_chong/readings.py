@@ -25,8 +25,11 @@ READINGS: Mapping[str, ControllerChoices] = MappingProxyType(
         # held the most claims of the matrix, so the rule of docs/controller.md made it the
         # default ("How the default reading is chosen").
         "default": ControllerChoices(),
-        # The default before the matrix: s1 of unification only from the other swarm.
-        "gated": ControllerChoices(unification_gate="other_swarm"),
+        # The default before the matrix: s1 of unification only from the other swarm. It and
+        # the three readings defined on it below keep one triangle per robot (objective
+        # "triangle", the rule before §4.3's objective, issue 22), so they stay the readings
+        # that were measured.
+        "gated": ControllerChoices(unification_gate="other_swarm", objective="triangle"),
         # §4.1 and §4.3 word for word: the target is p_ti alone (no drift), and s1 of
         # unification is any robot of A(U).
         "literal": ControllerChoices(navigation="literal", unification_gate="area"),
@@ -36,13 +39,18 @@ READINGS: Mapping[str, ControllerChoices] = MappingProxyType(
         # uses p_v, and the swarm does not move (docs/controller.md, "Named readings").
         # This and the next two were defined on the gated default, and are kept as measured.
         "hybrid": ControllerChoices(
-            navigation="hybrid", area_half_angle=60.0, unification_gate="other_swarm"
+            navigation="hybrid",
+            area_half_angle=60.0,
+            unification_gate="other_swarm",
+            objective="triangle",
         ),
         # §4.2 "detects an obstacle in its path": partition fires for a blocked ray near G.
-        "path_trigger": ControllerChoices(partition_trigger="path", unification_gate="other_swarm"),
+        "path_trigger": ControllerChoices(
+            partition_trigger="path", unification_gate="other_swarm", objective="triangle"
+        ),
         # §4.2 Fig. 5(a): a passageway s_j of width w_j between obstacles.
         "bounded_passageways": ControllerChoices(
-            passageway_bounds="obstacles", unification_gate="other_swarm"
+            passageway_bounds="obstacles", unification_gate="other_swarm", objective="triangle"
         ),
     }
 )
