@@ -7,7 +7,8 @@ from ``baselines`` or ``training`` (the layers contract in ``pyproject.toml`` ch
 
 A command reports a bad input by raising ``swarm_env.clitools.CommandError``: it is
 printed as one line, ``swarm-env CMD: message``, and the exit status is 2. Ctrl-C outside a
-command's own handling is one line too, with exit status 130.
+command's own handling is one line too, with exit status 130 (143 when a fan-out
+was stopped by SIGTERM).
 """
 
 from __future__ import annotations
@@ -59,11 +60,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CommandError as e:
         print(f"swarm-env {name}: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         # A command with work worth saving (train) handles the signal itself; anywhere
         # else (importing torch, say) Ctrl-C ends the command with one line, not a trace.
-        print(f"swarm-env {name}: interrupted", file=sys.stderr)
-        return 130
+        # A fan-out stopped by SIGTERM raises a KeyboardInterrupt that carries the shell's
+        # 128 + signum (143): that is the status, not Ctrl-C's 130.
+        print(f"swarm-env {name}: {str(e) or 'interrupted'}", file=sys.stderr)
+        code = getattr(e, "exit_code", 130)
+        return code if isinstance(code, int) else 130
 
 
 if __name__ == "__main__":

@@ -518,3 +518,34 @@ def test_evaluate_jobs_2_refuses_a_model_changed_after_the_check(
     assert last.startswith("swarm-env evaluate: policy ") and "changed after it was checked" in last
     assert "Traceback" not in err
     assert not out.exists() or not any(out.iterdir())
+
+
+@pytest.mark.parametrize(
+    ("error", "status", "line"),
+    [
+        (F.Interrupted(signal.SIGTERM), 143, "interrupted by SIGTERM"),
+        (KeyboardInterrupt(), 130, "interrupted"),
+    ],
+)
+def test_the_cli_exits_with_the_status_of_the_signal_that_stopped_a_command(
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    error: KeyboardInterrupt,
+    status: int,
+    line: str,
+) -> None:
+    """A fan-out stopped by SIGTERM (sweep, reproduce) ends ``swarm-env`` with 143, the
+    shell's 128 + signum; Ctrl-C anywhere else with 130. One line, no traceback."""
+    import types
+
+    from swarm_env import cli
+
+    def main(argv: list[str]) -> int:
+        raise error
+
+    module = types.ModuleType("fake_command")
+    module.main = main  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "fake_command", module)
+    monkeypatch.setitem(cli.COMMANDS, "fake", ("fake_command", "raises"))
+    assert cli.main(["fake"]) == status
+    assert capsys.readouterr().err == f"swarm-env fake: {line}\n"

@@ -269,6 +269,28 @@ def test_train_refuses_more_env_runners_than_cpus_of_its_own_ray(tmp_path: Path)
     assert not any(tmp_path.iterdir())  # nothing written
 
 
+def test_train_rllib_gives_up_its_claim_on_the_run_folder_when_it_fails(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A run that ends (here: the algorithm cannot be built) releases the folder it was
+    given, so that another process may take it (--overwrite, --resume), as SB3's does."""
+    from swarm_env import clitools
+    from training.config import TrainConfig
+
+    def no_algo(cfg: Any, resume: Any) -> Any:
+        raise RuntimeError("no algorithm")
+
+    monkeypatch.setattr(rl, "start_ray", lambda address=None, num_cpus=None: False)
+    monkeypatch.setattr(rl, "build_algo", no_algo)
+    run_dir = tmp_path / "run"
+    clitools.claim(run_dir)
+    assert clitools.claim_key(run_dir) in clitools._HELD
+    with pytest.raises(RuntimeError, match="no algorithm"):
+        rl.train_rllib(TrainConfig(backend="rllib", env={"n_robots": N}), run_dir)
+    assert clitools.claim_key(run_dir) not in clitools._HELD
+    assert not run_dir.exists()  # nothing written
+
+
 # ---- PPO on a local Ray -------------------------------------------------------------------
 def _tiny_algo(policies: str) -> Any:
     cfg = rl.rllib_config(

@@ -568,6 +568,11 @@ def train_rllib(
             import ray
 
             ray.shutdown()
+        # The run folder was claimed when it was chosen (training.run_folder.choose_run_dir);
+        # once its run has ended another process may take it (--overwrite, --resume).
+        from swarm_env.clitools import release
+
+        release(run_dir)
 
 
 def _loop(run: _Run, record: RunRecord, stop: SignalStop, in_place: bool) -> bool:
