@@ -520,3 +520,21 @@ def test_observation_mismatch_names_the_differing_parameters():
     assert ev.observation_mismatch({"sensing_radius": 3.5}, here) == ""
     differ = ev.observation_mismatch({"frame": "random", "sensing_radius": 6}, here)
     assert differ == "frame='random' (here 'goal'), sensing_radius=6.0 (here 3.5)"
+
+
+def test_n_neighbors_all_reaches_the_env_and_a_typo_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--n-neighbors all`` is the env's ``n_neighbors="all"`` (K = n_robots − 1); any other
+    word is one line naming both forms."""
+    parser = ev.build_parser()
+    assert parser.parse_args(["--n-neighbors", " ALL "]).n_neighbors == "all"
+    assert parser.parse_args(["--n-neighbors", "6"]).n_neighbors == 6
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--n-neighbors", "al"])
+    assert "'al' is not an int >= 1 or 'all'" in capsys.readouterr().err
+    out = tmp_path / "eval"
+    argv = ["--scenarios", "open", "--seeds", "0", "--n-robots", "4", "--max-cycles", "4"]
+    argv += ["--no-progress", "--no-plots", "--resamples", "100", "--out", str(out)]
+    assert ev.main([*argv, "--policies", "rules", "--n-neighbors", "all"]) == 0
+    assert '"n_neighbors": "all"' in (out / "results.json").read_text()

@@ -68,7 +68,7 @@ from swarm_env.clitools import (
     robustness_kwargs,
 )
 from swarm_env.episode import Policy, PolicyFactory
-from swarm_env.params import ACTIVATIONS, FRAMES, FlockingParams
+from swarm_env.params import ACTIVATIONS, FRAMES, NEIGHBORS_ALL, FlockingParams
 from swarm_env.scenarios import SCENARIOS, scenario_name
 from training.aliases import PolicyArg, PolicyPlan, plan_policies, short_labels, split_alias
 from training.harness import (
@@ -186,6 +186,19 @@ def _confidence(text: str) -> float:
     return value
 
 
+def neighbor_count(text: str) -> int | str:
+    """argparse type of ``--n-neighbors``: an int >= 1 (FlockingParams checks its range), or
+    ``"all"`` (K = n_robots − 1, as the env's ``n_neighbors="all"``)."""
+    if text.strip().lower() == NEIGHBORS_ALL:
+        return NEIGHBORS_ALL
+    try:
+        return positive_int(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not an int >= 1 or {NEIGHBORS_ALL!r}"
+        ) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``swarm-env evaluate`` (one-line errors, exit status 2)."""
     p = Parser(
@@ -239,7 +252,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--activation", default=None, choices=ACTIVATIONS)
     p.add_argument("--frame", default=None, choices=FRAMES)
     add_robustness_arguments(p)
-    p.add_argument("--n-neighbors", type=positive_int, default=None, help="K (match a model's)")
+    p.add_argument(
+        "--n-neighbors",
+        type=neighbor_count,
+        default=None,
+        help=f"K (match a model's), or {NEIGHBORS_ALL!r}: K = n_robots - 1",
+    )
     p.add_argument("--n-lidar-rays", type=positive_int, default=None, help="L (match a model's)")
     p.add_argument(
         "--record-every", type=positive_int, default=1, help="record metrics every k steps"
