@@ -23,6 +23,7 @@ link flicker of one or two steps is not read as a split.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -395,6 +396,18 @@ def _hexatic(rec: EpisodeRecord) -> float:
     return float(rec.hexatic_order[-1])  # NaN if no robot has 3 neighbours within 1.2 d_u
 
 
+def _psi6_six(rec: EpisodeRecord) -> float:
+    return _last_or_nan(rec.psi6_six_nearest)
+
+
+def _psi6_global(rec: EpisodeRecord) -> float:
+    return _last_or_nan(rec.psi6_global)
+
+
+def _last_or_nan(series: Sequence[float]) -> float:
+    return float(series[-1]) if len(series) else math.nan
+
+
 MEASURES: tuple[tuple[str, str, str, Callable[[EpisodeRecord], Any]], ...] = (
     (
         "open_six_10s",
@@ -408,14 +421,17 @@ MEASURES: tuple[tuple[str, str, str, Callable[[EpisodeRecord], Any]], ...] = (
         "open-n100",
         lambda r: int(r.six_neighbors[-1]),
     ),
-    ("open_hexatic", "open field: hexatic order ψ6 at the end", "open-n100", _hexatic),
+    ("open_hexatic", "open field: ψ6 over the neighbours within 1.2 d_u at the end", "open-n100", _hexatic),
+    ("open_psi6_six", "open field: ψ6 over the six nearest at the end", "open-n100", _psi6_six),
+    ("open_psi6_global", "open field: global |⟨ψ6⟩| at the end", "open-n100", _psi6_global),
     (
         "open_aspect",
         "open field: aspect ratio of the largest swarm at the end",
         "open-n100",
         lambda r: float(r.largest_swarm_aspect_ratio[-1]),
     ),
-    ("fig7_hexatic", "fig7: hexatic order ψ6 at the end", "fig7-n100", _hexatic),
+    ("fig7_hexatic", "fig7: ψ6 over the neighbours within 1.2 d_u at the end", "fig7-n100", _hexatic),
+    ("fig7_psi6_six", "fig7: ψ6 over the six nearest at the end", "fig7-n100", _psi6_six),
     (
         "fig7_aspect",
         "fig7: aspect ratio of the largest swarm at the end",

@@ -72,7 +72,12 @@ from swarm_env.clitools import (
 from swarm_env.episode import EpisodeRecord, run_episode, write_json
 from swarm_env.params import FlockingParams
 
-DEFAULT_SEEDS = (0, 1, 2)
+FRESH_SEED_RULE = "numpy.random.default_rng(22).integers(10_000, 100_000, size=2)"
+"""How the matrix's two fresh seeds were drawn, fixed before its runs (issue 22): seeds
+that no reading or parameter was ever tuned on."""
+DEFAULT_SEEDS = (0, 1, 2, 79412, 42971)
+"""Seeds 0–2, on which the readings were developed, and the two fresh seeds of
+``FRESH_SEED_RULE``."""
 DEFAULT_STEPS = 1000
 QUICK_STEPS = 300
 FIG9_STEPS = 3000

@@ -270,6 +270,13 @@ def print_summary(summary: dict[str, Any]) -> None:
         ("mean neighbours at d_u (final)", f"{summary['final_mean_neighbors_at_du']:.2f}"),
         ("robots with k=0..6 at d_u (final)", summary["final_neighbor_histogram"]),
         ("Distance-Matrix error (final)", f"{summary['final_distance_matrix_error']:.4f}"),
+        (
+            "ψ6: within 1.2 d_u / six nearest / global (final)",
+            " / ".join(
+                f"{summary[k]:.2f}"
+                for k in ("final_psi6_local", "final_psi6_six_nearest", "final_psi6_global")
+            ),
+        ),
         ("swarms: final / max", f"{summary['final_n_components']} / {summary['max_n_components']}"),
         ("swarms, smoothed: final", summary["final_n_components_smoothed"]),
         ("split / merge events, lasting", f"{summary['splits']} / {summary['merges']}"),

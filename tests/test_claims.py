@@ -172,7 +172,7 @@ def test_the_plan_runs_every_reading_the_default_first(
     plan = parse([])
     assert plan.readings[0] == "default" and set(plan.readings) == set(READINGS)
     n_experiments = len(R.experiments(1000, 3000))
-    assert len(plan.jobs) == len(READINGS) * n_experiments * 3
+    assert len(plan.jobs) == len(READINGS) * n_experiments * len(R.DEFAULT_SEEDS)
     assert {j.env_kwargs["max_cycles"] for j in plan.jobs if j.name == "fig9-n100"} == {3000}
     assert {j.env_kwargs["max_cycles"] for j in plan.jobs if j.name != "fig9-n100"} == {1000}
     framed = [j for j in plan.jobs if j.frames]
@@ -210,6 +210,8 @@ def test_reader_measures_read_the_right_experiment_and_time() -> None:
         r.six_neighbors = six
         r.hexatic_order = [0.0] * (len(counts) - 1) + [hexatic]
         r.largest_swarm_aspect_ratio = [1.0] * (len(counts) - 1) + [aspect]
+        r.psi6_six_nearest = [0.0] * (len(counts) - 1) + [hexatic - 0.1]
+        r.psi6_global = [0.0] * (len(counts) - 1) + [hexatic - 0.2]
         return r
 
     ones = [1] * 20
@@ -224,6 +226,9 @@ def test_reader_measures_read_the_right_experiment_and_time() -> None:
     assert got["open_six_10s"] == (7,) and got["open_six_end"] == (2,)
     assert got["open_hexatic"] == (0.9,) and got["open_aspect"] == (1.2,)
     assert got["fig7_hexatic"] == (0.8,) and got["fig7_aspect"] == (4.5,)
+    assert got["open_psi6_six"] == pytest.approx((0.8,))
+    assert got["fig7_psi6_six"] == pytest.approx((0.7,))
+    assert got["open_psi6_global"] == pytest.approx((0.7,))
     assert got["fig9_remerge"] == (18.0,) and got["fig9_final"] == (1,)
     assert got["sb100_final"] == (2,) and got["sb3.5_final"] == (1,)
     # Records at 10 s and later: 10 in four experiments, 27 in fig9.
@@ -270,3 +275,12 @@ def test_claims_on_a_known_episode_and_the_tables_show_each_readings_own_values(
     matrix = R.matrix_table(rows, standings)
     assert matrix.splitlines()[0] == "| claim | `clean` | `inside` |"
     assert "| pass | **yes** | no |" in matrix
+
+
+def test_the_matrix_runs_five_seeds_two_of_them_drawn_by_the_stated_rule() -> None:
+    import numpy as np
+
+    from baselines import reproduce as R
+
+    fresh = eval(R.FRESH_SEED_RULE, {"numpy": np})  # the rule as the docs state it
+    assert R.DEFAULT_SEEDS == (0, 1, 2, *map(int, fresh))

@@ -48,6 +48,11 @@ def test_run_writes_its_figures_video_and_a_loadable_metrics_file(
     assert sum(summary["final_neighbor_histogram"]) == 12
     printed = capsys.readouterr().out
     assert "Lee-Chong rule policy" in printed and "metrics.json" in printed
+    psi6 = " / ".join(
+        f"{summary[k]:.2f}"
+        for k in ("final_psi6_local", "final_psi6_six_nearest", "final_psi6_global")
+    )
+    assert f"ψ6: within 1.2 d_u / six nearest / global (final)  {psi6}" in printed
 
 
 def gif_frames(path: Path) -> np.ndarray:
