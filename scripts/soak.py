@@ -15,6 +15,11 @@ It prints one line per ``--report-every`` robot-steps and a final ``soak: PASS``
 
     python scripts/soak.py                         # 10^6 robot-steps, fig9, 100 robots
     python scripts/soak.py --robot-steps 4000000   # what docs/robustness.md reports
+    python scripts/soak.py --obs-noise 0.05 0.05 --action-noise 0.1 \
+        --sensing-radius-spread 0.2 --failure-rate 0.0005   # every robustness option on
+
+The robustness options are those of ``swarm-env evaluate`` (docs/environment.md); a robot
+that fails leaves the episode, and the episode ends when its last robot has failed.
 """
 
 from __future__ import annotations
@@ -30,7 +35,14 @@ import numpy as np
 
 from baselines import LeeChongPolicy
 from swarm_env import SCENARIOS, flocking_v0
-from swarm_env.clitools import Parser, nonnegative_int, positive_int
+from swarm_env.clitools import (
+    CommandError,
+    Parser,
+    add_robustness_arguments,
+    nonnegative_int,
+    positive_int,
+    robustness_kwargs,
+)
 
 
 def rss_kb() -> int:
@@ -85,14 +97,20 @@ def parse(argv: Sequence[str] | None) -> argparse.Namespace:
         default=8192,
         help="allowed RSS growth above the baseline, kB (default 8192)",
     )
+    add_robustness_arguments(parser)
     return parser.parse_args(argv)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse(argv)
-    env = flocking_v0.parallel_env(
-        n_robots=args.n_robots, scenario=args.scenario, max_cycles=args.max_cycles
-    )
+    try:
+        robust = robustness_kwargs(args)
+        env = flocking_v0.parallel_env(
+            n_robots=args.n_robots, scenario=args.scenario, max_cycles=args.max_cycles, **robust
+        )
+    except (CommandError, ValueError) as e:
+        print(f"soak.py: {e}", file=sys.stderr)
+        return 2
     policy = LeeChongPolicy(env)
     n = args.n_robots
     steps = math.ceil(args.robot_steps / n)
@@ -100,7 +118,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(
         f"soak: {args.scenario} ({'a moving obstacle' if moving else 'no moving obstacle'}), "
         f"{n} robots, {steps} steps = {steps * n} robot-steps, "
-        f"episodes of {args.max_cycles} steps, seeds {args.seed}+k"
+        f"episodes of {args.max_cycles} steps, seeds {args.seed}+k, robustness: "
+        + (", ".join(f"{k}={v}" for k, v in robust.items()) or "off")
     )
     print(
         f"{'robot-steps':>12} {'episodes':>8} {'RSS kB':>8} {'NaN/inf obs':>11} "
@@ -112,6 +131,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     baseline: int | None = None
     rss_max = rss_first
     episodes = 0
+    failed = 0
     next_report = args.report_every
     obs, _ = env.reset(seed=args.seed)
 
@@ -123,7 +143,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
 
     for step in range(1, steps + 1):
-        obs, rewards, _, _, _ = env.step(policy(obs))
+        obs, rewards, terminations, _, _ = env.step(policy(obs))
+        failed += sum(terminations.values())  # a termination is a robot's failure
         bad["obs"] += nonfinite(np.stack(list(obs.values())))
         bad["rewards"] += nonfinite(np.fromiter(rewards.values(), np.float64, len(rewards)))
         bad["positions"] += nonfinite(env.unwrapped.positions)
@@ -154,7 +175,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"soak: {verdict} | {steps * n} robot-steps, {episodes} episodes, "
         f"{time.perf_counter() - start:.0f} s | RSS kB: start {rss_first}, "
         f"after episode 1 {baseline}, max {rss_max}, end {rss_end} "
-        f"(growth {growth:+d}, tolerance {args.rss_tolerance_kb}) | NaN/inf: {nan_total}"
+        f"(growth {growth:+d}, tolerance {args.rss_tolerance_kb}) | NaN/inf: {nan_total} | "
+        f"robots failed: {failed}"
     )
     return 1 if failures else 0
 
