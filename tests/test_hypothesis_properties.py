@@ -15,14 +15,30 @@ property that must hold for every one of them, through the public API only:
 - the rule policy (``baselines.LeeChongPolicy``) treats robots alike: permuting the order
   of the observations permutes the actions the same way, bit for bit.
 
+Each of these properties runs a second time with the robustness options on (the tests
+named ``..._robust``): ``cases(robust=True)`` adds a draw of ``robustness()``, in which each
+of observation noise (σ or a (σ_range, σ_bearing) pair), action noise, the sensing-radius
+spread and robot failures (both ``failed_robots`` modes, rates up to 1) is on in some
+cases and off in others, all of them together in about half. There the properties are
+the ones the failure contract allows (``FlockingEnv``'s Robustness section and
+``training.vec_env``'s module docstring): a failed agent appears in its step's dicts with
+``termination`` True, never also truncated, then is gone from ``agents`` until a reset, and
+never moves again; an episode whose robots all failed is over (``step`` raises until
+``reset``, and the rollout resets and goes on); the checks of space, finiteness and
+obstacles hold for what is live; ``metrics()`` scores the live robots only; the noise and
+the failures replay bit for bit from the seed, an action given for a failed agent (NaN,
+even) is ignored; the AEC env's dead steps retire exactly the agents the parallel env
+ended; a VecEnv world keeps a failed robot's row frozen at zeros until its world resets.
+
 The default number of examples keeps this file short; set ``SWARM_ENV_HYPOTHESIS_EXAMPLES``
 to run more (``SWARM_ENV_HYPOTHESIS_EXAMPLES=2000 python -m pytest
-tests/test_hypothesis_properties.py``). The test marked slow runs the rollout invariants on
-bigger swarms and longer episodes.
+tests/test_hypothesis_properties.py``). The tests marked slow run the rollout invariants,
+without and with the robustness options, on bigger swarms and longer episodes.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import subprocess
@@ -33,12 +49,18 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from baselines import LeeChongPolicy
 from swarm_env import SCENARIOS, flocking_v0
 from swarm_env.env import FlockingEnv
+from swarm_env.params import (
+    ACTION_NOISE_MAX,
+    FAILED_ROBOTS,
+    OBS_NOISE_BEARING_MAX,
+    OBS_NOISE_RANGE_MAX,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = int(os.environ.get("SWARM_ENV_HYPOTHESIS_EXAMPLES", "25"))
@@ -96,10 +118,54 @@ def configs(draw: st.DrawFn, max_robots: int = 12, max_cycles: int = 12) -> dict
     }
 
 
+# The robustness options when on (strictly above their "off" value 0).
+# obs_noise as σ, or as (σ_range, σ_bearing): one of them 0 at times, never both.
+OBS_NOISE_PAIR = st.tuples(
+    st.floats(0.0, OBS_NOISE_RANGE_MAX), st.floats(0.0, OBS_NOISE_BEARING_MAX)
+)
+OBS_NOISE = st.one_of(
+    st.floats(0.0, OBS_NOISE_RANGE_MAX, exclude_min=True), OBS_NOISE_PAIR.filter(any)
+)
+ACTION_NOISE = st.one_of(
+    st.floats(0.0, 1.0, exclude_min=True), st.floats(0.0, ACTION_NOISE_MAX, exclude_min=True)
+)
+SPREAD = st.floats(0.0, 1.0, exclude_min=True, exclude_max=True)
+# Rates of 0.1 to 0.3 fail most robots of a 12-step case at one step or another; rates up
+# to 1 fail many at once (or, tiny, hardly any); 1 fails every robot in the first step.
+FAILURE_RATE = st.one_of(st.floats(0.1, 0.3), st.floats(0.0, 1.0, exclude_min=True), st.just(1.0))
+ROBUSTNESS = {
+    "obs_noise": OBS_NOISE,
+    "action_noise": ACTION_NOISE,
+    "sensing_radius_spread": SPREAD,
+    "failure_rate": FAILURE_RATE,
+}
+
+
 @st.composite
-def cases(draw: st.DrawFn, max_robots: int = 12, max_cycles: int = 12) -> Case:
-    """A config, a seed and up to ``max_cycles + 3`` steps of actions (past a truncation)."""
+def robustness(draw: st.DrawFn) -> dict[str, Any]:
+    """Keyword arguments of the robustness options: all four on together in about half the
+    draws; otherwise each on or off by itself (off: left out, or given as 0). The
+    ``failed_robots`` mode is always drawn (it does nothing without failures)."""
+    together = draw(st.booleans())
+    kwargs: dict[str, Any] = {}
+    for name, values in ROBUSTNESS.items():
+        if together or draw(st.booleans()):
+            kwargs[name] = draw(values)
+        elif draw(st.booleans()):
+            kwargs[name] = 0.0
+    kwargs["failed_robots"] = draw(st.sampled_from(FAILED_ROBOTS))
+    return kwargs
+
+
+@st.composite
+def cases(
+    draw: st.DrawFn, max_robots: int = 12, max_cycles: int = 12, robust: bool = False
+) -> Case:
+    """A config, a seed and up to ``max_cycles + 3`` steps of actions (past a truncation);
+    with ``robust``, the config's robustness options are drawn too (``robustness``)."""
     kwargs = draw(configs(max_robots, max_cycles))
+    if robust:
+        kwargs.update(draw(robustness()))
     n = kwargs["n_robots"]
     steps = draw(st.integers(1, kwargs["max_cycles"] + 3))
     flat = st.lists(COMPONENT, min_size=2 * n, max_size=2 * n)
@@ -292,6 +358,396 @@ def test_rule_policy_permutes_with_the_robots(case: Case, random: Any) -> None:
             np.testing.assert_array_equal(shuffled[k], acts[i])
         # Step on the drawn actions, so that the next observations are varied.
         obs, *_ = env.step(as_dict(env, actions))
+
+
+# ---- with the robustness options on ---------------------------------------------------
+# Noise, spread and failures on (cases(robust=True)). With failures the agent set shrinks
+# within an episode, so each property is the one the contract gives for a shrinking set.
+
+# Metrics defined (finite) for any non-empty set of robots, and those that may be +inf
+# (no pair of robots, no obstacle, a swarm of two or of collinear robots); NaN elsewhere
+# means "undefined" (a ψ6 with no robot of three neighbours, a motion metric with nobody
+# moving, anything of an empty set).
+DEFINED_FOR_ANY_ROBOT = (
+    "mean_neighbors_at_du",
+    "n_components",
+    "goal_progress",
+    "arrival_fraction",
+    "cohesion_radius",
+    "velocity_mismatch",
+)
+MAY_BE_INFINITE = {"min_pair_distance", "min_obstacle_clearance", "largest_swarm_aspect_ratio"}
+
+
+def live_actions(
+    env: FlockingEnv, actions: np.ndarray, failed_too: bool = False
+) -> dict[str, np.ndarray]:
+    """Row ``i`` of ``actions`` (one per robot) for agent ``robot_i``, for each live agent;
+    with ``failed_too`` also NaN for each failed one (which the env must ignore)."""
+    by_agent = dict(zip(env.possible_agents, actions))
+    if not failed_too or len(env.agents) == len(env.possible_agents):
+        return {a: by_agent[a] for a in env.agents}
+    live = set(env.agents)
+    return {a: by_agent[a] if a in live else np.full(2, np.nan) for a in env.possible_agents}
+
+
+def index_of(env: FlockingEnv, agents: list[str]) -> np.ndarray:
+    return np.array([env.possible_agents.index(a) for a in agents], dtype=int)
+
+
+def check_observed(env: FlockingEnv, obs: dict[str, np.ndarray], live: list[str]) -> None:
+    """Every observation of a step (the agents that failed in it included) in the space,
+    float32, finite, its goal slot a unit vector (exact under noise: never the zeros of a
+    VecEnv's frozen row); at most as many neighbours in the mask as there are robots it can
+    sense within the largest radius SB(1 + s): every other robot, or in ``"vanish"`` mode
+    only the ``live`` ones."""
+    p = env.unwrapped.params
+    layout = env.unwrapped.layout
+    positions = env.unwrapped.positions
+    sensed = np.ones(len(positions), dtype=bool)
+    if p.failed_robots == "vanish":
+        sensed[:] = False
+        sensed[index_of(env, live)] = True
+    reach = p.sensing_radius_max * (1 + 1e-9)
+    for agent, o in obs.items():
+        assert o.dtype == np.float32, (agent, o.dtype)
+        assert np.isfinite(o).all(), (agent, o)
+        assert env.observation_space(agent).contains(o), (agent, o)
+        goal = o[layout.goal].astype(np.float64)
+        assert abs(math.hypot(goal[0], goal[1]) - 1.0) <= 1e-6, (agent, goal)
+        i = env.possible_agents.index(agent)
+        others = sensed.copy()
+        others[i] = False
+        near = np.hypot(*(positions[others] - positions[i]).T) <= reach
+        assert o[layout.neighbor_mask].sum() <= near.sum(), (agent, o[layout.neighbor_mask])
+
+
+def check_live_world(env: FlockingEnv, live: list[str]) -> None:
+    """Finite positions and state of all N robots; no live robot inside an obstacle (a
+    failed one never moves again, so a moving obstacle may pass over it)."""
+    world = env.unwrapped.world
+    assert world.positions.shape == (env.unwrapped.params.n_robots, 2)
+    assert np.isfinite(world.positions).all()
+    state = env.state()
+    assert state.shape == env.unwrapped.state_space.shape and np.isfinite(state).all()
+    rows = index_of(env, live)
+    inside = world.field.contains(world.positions[rows]) if len(rows) else np.zeros(0, bool)
+    assert not inside.any(), (world.t, rows[inside], world.positions[rows][inside])
+
+
+def check_metrics(env: FlockingEnv, live: list[str], n_failed: int, t: int) -> None:
+    """``metrics()`` scores the live robots only, and is finite where it is defined."""
+    m = env.unwrapped.metrics()
+    n = len(live)
+    assert m["n_robots"] == n and len(m["neighbors_at_du"]) == n
+    assert sum(m["neighbor_histogram"]) == n
+    assert m["t"] == t
+    if env.unwrapped.params.failure_rate > 0.0:
+        assert m["n_failed"] == n_failed
+    else:
+        assert "n_failed" not in m
+    for key, value in m.items():
+        for v in value if isinstance(value, list) else [value]:
+            assert isinstance(v, (int, float)) and not isinstance(v, bool), (key, v)
+            assert v != -math.inf, (key, v)
+            assert v != math.inf or key in MAY_BE_INFINITE, (key, v)
+    if n:
+        for key in DEFINED_FOR_ANY_ROBOT:
+            assert math.isfinite(m[key]), (key, m[key])
+        assert m["n_components"] >= 1
+    # Two metrics recomputed from the live robots' positions: a dead robot counted in
+    # would change them.
+    pos = env.unwrapped.positions[index_of(env, live)]
+    if n >= 2:
+        gaps = np.hypot(*(pos[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
+        closest = float(gaps[~np.eye(n, dtype=bool)].min())
+        assert m["min_pair_distance"] == pytest.approx(closest, rel=1e-12, abs=1e-300)
+    else:
+        assert m["min_pair_distance"] == math.inf
+    if n:
+        radius = float(np.hypot(*(pos - pos.mean(axis=0)).T).max())
+        assert m["cohesion_radius"] == pytest.approx(radius, rel=1e-9, abs=1e-12 * radius)
+    else:
+        assert math.isnan(m["cohesion_radius"])
+
+
+def check_reset(env: FlockingEnv, obs: dict[str, np.ndarray], infos: dict[str, Any]) -> None:
+    """A reset brings every agent back, with zero reward terms and no contact."""
+    assert env.agents == env.possible_agents
+    assert list(obs) == env.agents and list(infos) == env.agents
+    for info in infos.values():
+        assert not any(info.values()), info
+    check_observed(env, obs, env.agents)
+    check_live_world(env, env.agents)
+    check_metrics(env, env.agents, 0, 0)
+
+
+def robust_rollout_invariants(case: Case) -> None:
+    env = flocking_v0.parallel_env(**case.kwargs)
+    p = env.unwrapped.params
+    assert env.possible_agents == [f"robot_{i}" for i in range(case.n)]
+    obs, infos = env.reset(seed=case.seed, options=case.options)
+    check_reset(env, obs, infos)
+    t = 0  # steps in this episode
+    gone: set[str] = set()  # agents failed in this episode
+    failures = 0  # in every episode of the case
+    for actions in case.actions:
+        if not env.agents:  # truncated, or every robot failed: over until a reset
+            with pytest.raises(RuntimeError):
+                env.step({})
+            obs, infos = env.reset()
+            check_reset(env, obs, infos)
+            t, gone = 0, set()
+        before = list(env.agents)
+        assert not gone & set(before)  # a failed agent never comes back before a reset
+        positions = env.unwrapped.positions
+        obs, rewards, terms, truncs, infos = env.step(live_actions(env, actions))
+        t += 1
+        assert env.unwrapped.t == t
+        for out in (obs, rewards, terms, truncs, infos):
+            assert list(out) == before  # every agent that acted, the failing ones included
+        failed = [a for a in before if terms[a]]
+        survivors = [a for a in before if not terms[a]]
+        truncated = t >= p.max_cycles
+        for a in before:  # a failure ends an agent as a termination, never both
+            assert truncs[a] == (truncated and not terms[a]), (a, terms[a], truncs[a])
+        if p.failure_rate == 0.0:
+            assert not failed
+        elif p.failure_rate == 1.0:
+            assert failed == before
+        assert env.agents == ([] if truncated else survivors)
+        gone.update(failed)
+        failures += len(failed)
+        # The failed robots (in this step or before) did not move; the live ones may have.
+        dead = index_of(env, [a for a in env.possible_agents if a not in survivors])
+        np.testing.assert_array_equal(env.unwrapped.positions[dead], positions[dead])
+        check_observed(env, obs, survivors)
+        assert all(np.isfinite(r) for r in rewards.values()), rewards
+        for agent, info in infos.items():
+            assert all(np.isfinite(v) for v in info.values()), (agent, info)
+        check_live_world(env, survivors)
+        check_metrics(env, survivors, len(gone), t)
+    event(f"robust options on: {len(env.unwrapped.params.robust_options)}")
+    event("some robot failed" if failures else "no robot failed")
+
+
+@PROPERTY
+@given(cases(robust=True))
+def test_rollouts_stay_in_space_finite_and_out_of_obstacles_robust(case: Case) -> None:
+    robust_rollout_invariants(case)
+
+
+@pytest.mark.slow
+@settings(PROPERTY, max_examples=max(EXAMPLES, 100))
+@given(cases(max_robots=60, max_cycles=80, robust=True))
+def test_rollouts_stay_in_space_finite_and_out_of_obstacles_big_robust(case: Case) -> None:
+    robust_rollout_invariants(case)
+
+
+def robust_trace(env: FlockingEnv, case: Case, seed: int | None, failed_too: bool) -> list[Any]:
+    """Everything observable of a rollout with failures: agent lists, the five dicts (as
+    bytes), positions, state and the final metrics; equal traces mean bit-identical runs."""
+
+    def stacked(obs: dict[str, np.ndarray]) -> bytes:
+        return np.stack(list(obs.values())).tobytes()
+
+    obs, _ = env.reset(seed=seed, options=case.options)
+    out: list[Any] = [list(obs), stacked(obs), env.unwrapped.positions.tobytes()]
+    for actions in case.actions:
+        if not env.agents:
+            obs, _ = env.reset()
+            out += [list(obs), stacked(obs), env.unwrapped.positions.tobytes()]
+        obs, rewards, terms, truncs, infos = env.step(live_actions(env, actions, failed_too))
+        out += [
+            list(obs),
+            stacked(obs),
+            np.array(list(rewards.values()), dtype=np.float64).tobytes(),
+            list(terms.values()),
+            list(truncs.values()),
+            np.array([list(i.values()) for i in infos.values()], dtype=np.float64).tobytes(),
+            list(env.agents),
+            env.unwrapped.positions.tobytes(),
+            env.state().tobytes(),
+        ]
+    out.append(repr(env.unwrapped.metrics()))  # repr: NaN equals NaN, every bit shows
+    return out
+
+
+@PROPERTY
+@given(cases(robust=True))
+def test_same_seed_and_actions_replay_bit_for_bit_robust(case: Case) -> None:
+    env = flocking_v0.parallel_env(**case.kwargs)
+    first = robust_trace(env, case, case.seed, failed_too=False)
+    fresh = flocking_v0.parallel_env(**case.kwargs)
+    assert robust_trace(fresh, case, case.seed, failed_too=False) == first
+    assert robust_trace(env, case, case.seed, failed_too=False) == first  # seeded again
+    # NaN actions for the failed agents, given along with the live ones: ignored.
+    assert robust_trace(fresh, case, case.seed, failed_too=True) == first
+
+
+@PROPERTY
+@given(cases(robust=True))
+def test_aec_env_gives_what_the_parallel_env_gives_robust(case: Case) -> None:
+    # flocking_v0.env is PettingZoo's parallel_to_aec: after the step of the last live
+    # agent it holds the parallel step's five dicts, its agents are the parallel env's
+    # live agents followed by the ones that ended in the step, and each of those gets one
+    # dead step (action None) that retires it; then the next live agent acts. So the AEC
+    # env is compared with the parallel env at each step, then through its dead steps.
+    par = flocking_v0.parallel_env(**case.kwargs)
+    aec = flocking_v0.env(**case.kwargs)
+
+    def same_start(pobs: dict[str, np.ndarray]) -> None:
+        assert aec.agents == par.agents == par.possible_agents
+        for agent in par.agents:
+            np.testing.assert_array_equal(aec.observe(agent), pobs[agent])
+            assert not aec.terminations[agent] and not aec.truncations[agent]
+        np.testing.assert_array_equal(aec.state(), par.state())
+
+    pobs, _ = par.reset(seed=case.seed, options=case.options)
+    aec.reset(seed=case.seed, options=case.options)
+    same_start(pobs)
+    for actions in case.actions:
+        if not par.agents:  # both over: both reset without a seed, their generators go on
+            pobs, _ = par.reset()
+            aec.reset()
+            same_start(pobs)
+        before = list(par.agents)
+        moves = live_actions(par, actions)
+        for agent in before:
+            assert aec.agent_selection == agent
+            aec.step(moves[agent])
+        pobs, prewards, pterms, ptruncs, pinfos = par.step(moves)
+        assert set(aec.agents) == set(before)
+        assert aec.agents[: len(par.agents)] == par.agents
+        for agent in before:
+            np.testing.assert_array_equal(aec.observe(agent), pobs[agent])
+            assert aec.rewards[agent] == prewards[agent]
+            assert aec.terminations[agent] == pterms[agent]
+            assert aec.truncations[agent] == ptruncs[agent]
+            assert aec.infos[agent] == pinfos[agent]
+        np.testing.assert_array_equal(aec.state(), par.state())
+        ended = {a for a in before if pterms[a] or ptruncs[a]}
+        assert ended == set(before) - set(par.agents)
+        retired: set[str] = set()
+        while aec.agents and aec.agent_selection in ended - retired:
+            agent = aec.agent_selection
+            obs, reward, term, trunc, info = aec.last()
+            np.testing.assert_array_equal(obs, pobs[agent])
+            assert (reward, term, trunc, info) == (
+                prewards[agent],
+                pterms[agent],
+                ptruncs[agent],
+                pinfos[agent],
+            )
+            aec.step(None)
+            retired.add(agent)
+            assert agent not in aec.agents
+        assert retired == ended
+        assert aec.agents == par.agents
+        if par.agents:
+            assert aec.agent_selection == par.agents[0]
+
+
+# The keys FlockingVecEnv puts in infos[0] for the whole batch.
+BATCH_KEYS = {"reward_terms", "contacts", "alive", "final_metrics"}
+
+
+@PROPERTY
+@given(cases(robust=True), st.integers(1, 3))
+def test_vec_env_world_0_replays_the_parallel_env_robust(case: Case, n_worlds: int) -> None:
+    vec_env = pytest.importorskip("training.vec_env")
+    venv = vec_env.FlockingVecEnv(n_worlds=n_worlds, seed=case.seed, **case.kwargs)
+    par = flocking_v0.parallel_env(**case.kwargs)
+    n = case.n
+    failures_on = par.unwrapped.params.failure_rate > 0.0
+    zeros = np.zeros(par.unwrapped.params.obs_dim, dtype=np.float32)
+    pobs, _ = par.reset(seed=case.seed, options=case.options)
+    venv.set_options(case.options)
+    vobs = venv.reset()
+    np.testing.assert_array_equal(vobs[:n], np.stack(list(pobs.values())))
+    alive = np.ones(n_worlds * n, dtype=bool)  # the rows holding a live robot
+    for actions in case.actions:
+        # The other worlds get other actions; every frozen row NaN, which must be ignored.
+        batch = np.concatenate([actions] + [actions[::-1] * -0.5] * (n_worlds - 1))
+        batch[~alive] = np.nan
+        before = list(par.agents)
+        vobs, vrewards, dones, infos = venv.step(batch)
+        pobs, prewards, pterms, ptruncs, pinfos = par.step(live_actions(par, actions))
+        ended = not par.agents
+        terms = infos[0]["reward_terms"]
+        for i, agent in enumerate(par.possible_agents):
+            info = {k: v for k, v in infos[i].items() if i or k not in BATCH_KEYS}
+            if agent not in before:  # failed in an earlier step: frozen
+                assert vrewards[i] == 0.0 and not infos[0]["contacts"][i]
+                assert all(terms[name][i] == 0.0 for name in terms)
+                if ended:  # the world's end: terminated on its zeros
+                    assert dones[i]
+                    assert info.keys() == {"TimeLimit.truncated", "terminal_observation"}
+                    assert not info["TimeLimit.truncated"]
+                    np.testing.assert_array_equal(info["terminal_observation"], zeros)
+                else:
+                    assert not dones[i] and info == {}
+                    np.testing.assert_array_equal(vobs[i], zeros)
+                continue
+            assert vrewards[i] == np.float32(prewards[agent])
+            assert infos[0]["contacts"][i] == pinfos[agent]["contact"]
+            for name in terms:
+                assert terms[name][i] == np.float32(pinfos[agent][name])
+            if pterms[agent]:  # failed in this step: a termination on its last observation
+                assert dones[i]
+                assert info.keys() == {"TimeLimit.truncated", "terminal_observation", "failed"}
+                assert info["failed"] is True and info["TimeLimit.truncated"] is False
+                np.testing.assert_array_equal(info["terminal_observation"], pobs[agent])
+                if not ended:
+                    np.testing.assert_array_equal(vobs[i], zeros)
+            elif ended:  # live at the world's end: truncated
+                assert ptruncs[agent] and dones[i]
+                assert info.keys() == {"TimeLimit.truncated", "terminal_observation"}
+                assert info["TimeLimit.truncated"] is True
+                np.testing.assert_array_equal(info["terminal_observation"], pobs[agent])
+            else:
+                assert not dones[i] and info == {}
+                np.testing.assert_array_equal(vobs[i], pobs[agent])
+        if ended:  # the VecEnv reset world 0 at once, continuing its generator
+            pobs, _ = par.reset()
+            np.testing.assert_array_equal(vobs[:n], np.stack(list(pobs.values())))
+        if failures_on:
+            alive = infos[0]["alive"]
+            assert alive.shape == (n_worlds * n,) and alive.dtype == bool
+            expected = [a in par.agents for a in par.possible_agents]
+            assert alive[:n].tolist() == expected
+        else:
+            assert "alive" not in infos[0]
+        np.testing.assert_array_equal(venv.envs[0].positions, par.unwrapped.positions)
+
+
+@PROPERTY
+@given(cases(max_robots=16, robust=True), st.randoms(use_true_random=False))
+def test_rule_policy_permutes_with_the_robots_robust(case: Case, random: Any) -> None:
+    env = flocking_v0.parallel_env(**case.kwargs)
+    policy = LeeChongPolicy(env)
+    obs, _ = env.reset(seed=case.seed, options=case.options)
+    for actions in case.actions:
+        if not env.agents:
+            obs, _ = env.reset()
+        step_obs = obs  # the step's observations, the agents that just failed included
+        obs = {a: obs[a] for a in env.agents}  # the live agents' (noisy) observations
+        n = len(obs)
+        batch = np.stack(list(obs.values()))
+        perm = np.array(random.sample(range(n), n))
+        acts = policy.act(batch)
+        codes = policy.last_behavior.copy()
+        np.testing.assert_array_equal(policy.act(batch[perm]), acts[perm])
+        np.testing.assert_array_equal(policy.last_behavior, codes[perm])
+        keys = [env.agents[i] for i in perm]
+        shuffled = policy({k: obs[k] for k in keys})
+        assert list(shuffled) == keys
+        for k, i in zip(keys, perm):
+            np.testing.assert_array_equal(shuffled[k], acts[i])
+        if random.random() < 0.5:
+            obs, *_ = env.step(live_actions(env, actions))
+        else:  # the policy on the step's dict: its actions for failed agents are ignored
+            obs, *_ = env.step(policy(step_obs))
 
 
 # ---- the import contracts ---------------------------------------------------------------
