@@ -421,7 +421,12 @@ MEASURES: tuple[tuple[str, str, str, Callable[[EpisodeRecord], Any]], ...] = (
         "open-n100",
         lambda r: int(r.six_neighbors[-1]),
     ),
-    ("open_hexatic", "open field: ψ6 over the neighbours within 1.2 d_u at the end", "open-n100", _hexatic),
+    (
+        "open_hexatic",
+        "open field: ψ6 over the neighbours within 1.2 d_u at the end",
+        "open-n100",
+        _hexatic,
+    ),
     ("open_psi6_six", "open field: ψ6 over the six nearest at the end", "open-n100", _psi6_six),
     ("open_psi6_global", "open field: global |⟨ψ6⟩| at the end", "open-n100", _psi6_global),
     (
@@ -430,7 +435,12 @@ MEASURES: tuple[tuple[str, str, str, Callable[[EpisodeRecord], Any]], ...] = (
         "open-n100",
         lambda r: float(r.largest_swarm_aspect_ratio[-1]),
     ),
-    ("fig7_hexatic", "fig7: ψ6 over the neighbours within 1.2 d_u at the end", "fig7-n100", _hexatic),
+    (
+        "fig7_hexatic",
+        "fig7: ψ6 over the neighbours within 1.2 d_u at the end",
+        "fig7-n100",
+        _hexatic,
+    ),
     ("fig7_psi6_six", "fig7: ψ6 over the six nearest at the end", "fig7-n100", _psi6_six),
     (
         "fig7_aspect",

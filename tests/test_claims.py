@@ -283,4 +283,4 @@ def test_the_matrix_runs_five_seeds_two_of_them_drawn_by_the_stated_rule() -> No
     from baselines import reproduce as R
 
     fresh = eval(R.FRESH_SEED_RULE, {"numpy": np})  # the rule as the docs state it
-    assert R.DEFAULT_SEEDS == (0, 1, 2, *map(int, fresh))
+    assert (0, 1, 2, *map(int, fresh)) == R.DEFAULT_SEEDS
