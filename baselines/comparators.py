@@ -24,6 +24,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from baselines.base import BatchPolicy, cap_norm
 from swarm_env.checks import as_float, check_known, not_real, real_array
 from swarm_env.params import FlockingParams, ObservationLayout, policy_params
 
@@ -34,7 +35,7 @@ FloatArray = NDArray[np.float64]
 PAPER_D = 7.0
 
 
-class ObservationPolicy:
+class ObservationPolicy(BatchPolicy):
     """What every comparator shares: the constructor's env/params rule, the batch check and
     the PettingZoo dict path. Subclasses implement ``controls(obs)`` -> (N, 2) actions before
     the norm cap."""
@@ -79,29 +80,7 @@ class ObservationPolicy:
     def act(self, batch: ArrayLike) -> NDArray[np.float32]:
         """(N, obs_dim) observations -> (N, 2) float32 actions (fraction of max_step), each
         of norm at most 1."""
-        action = self.controls(self._observations(batch))
-        norm = np.hypot(action[:, 0], action[:, 1])
-        action = action / np.maximum(norm, 1.0)[:, None]
-        return action.astype(np.float32)
-
-    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """PettingZoo observation dict -> action dict with the same keys."""
-        keys = list(observations)
-        if not keys:
-            return {}
-        values = list(observations.values())
-        try:
-            batch = np.array(values)
-        except ValueError as err:  # ragged shapes
-            raise ValueError(
-                "observations must be one 1-D array per agent, all of the same length"
-            ) from err
-        if batch.ndim != 2:
-            raise ValueError(
-                "observations must be one 1-D array per agent, all of the same length; "
-                f"{keys[0]} has shape {np.shape(values[0])}"
-            )
-        return dict(zip(keys, self.act(batch)))
+        return cap_norm(self.controls(self._observations(batch)))
 
 
 class GoToGoalPolicy(ObservationPolicy):

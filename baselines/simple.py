@@ -10,20 +10,21 @@ from typing import Any
 
 import numpy as np
 
+from baselines.base import BatchPolicy
 
-class ZeroPolicy:
+
+class ZeroPolicy(BatchPolicy):
     """Every robot stays put: action (0, 0)."""
 
     def __init__(self, env: Any = None) -> None:
         pass
 
-    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """Observation dict -> action dict of zeros with the same keys."""
-        zero = np.zeros(2, dtype=np.float32)
-        return dict.fromkeys(observations, zero)
+    def act(self, batch: np.ndarray) -> np.ndarray:
+        """(N, obs_dim) observations -> (N, 2) float32 zeros."""
+        return np.zeros((len(batch), 2), dtype=np.float32)
 
 
-class RandomPolicy:
+class RandomPolicy(BatchPolicy):
     """Uniform random actions in [-1, 1]² per robot, from its own seeded generator.
 
     The generator is seeded from ``(seed, 1)`` (a ``SeedSequence``), not ``seed`` alone, so
@@ -37,8 +38,7 @@ class RandomPolicy:
         """Restart the action stream for an episode seeded ``seed`` (an int >= 0)."""
         self._rng = np.random.default_rng([int(seed), 1])
 
-    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """Observation dict -> action dict of uniform random actions, one draw per call."""
-        keys = list(observations)
-        actions = self._rng.uniform(-1.0, 1.0, size=(len(keys), 2)).astype(np.float32)
-        return dict(zip(keys, actions))
+    def act(self, batch: np.ndarray) -> np.ndarray:
+        """(N, obs_dim) observations -> (N, 2) float32 uniform random actions, one draw per
+        call."""
+        return self._rng.uniform(-1.0, 1.0, size=(len(batch), 2)).astype(np.float32)

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines.base import BatchPolicy
 from baselines.simple import RandomPolicy, ZeroPolicy
 from swarm_env.checks import did_you_mean
 from swarm_env.episode import Policy, PolicyFactory
@@ -144,7 +145,7 @@ def builtin_policy(name: str) -> PolicyFactory:
     return factories[name]
 
 
-class SB3Policy:
+class SB3Policy(BatchPolicy):
     """A Stable-Baselines3 model acting per robot, with parameter sharing.
 
     All robots' observations are stacked into one ``(N, obs_dim)`` batch and passed to
@@ -193,18 +194,14 @@ class SB3Policy:
         self.model = model
         self.obs_normalizer = obs_normalizer
 
-    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """Observation dict -> action dict, one batched ``predict`` for all robots."""
-        keys = list(observations)
-        if not keys:
-            return {}
-        batch = np.stack([observations[a] for a in keys])
+    def act(self, batch: np.ndarray) -> np.ndarray:
+        """(N, obs_dim) observations -> (N, 2) actions, one batched ``predict``."""
         if self.pad_to is not None:
             batch = self._pad(batch, self.n_neighbors, self.n_lidar_rays, self.pad_to)
         if self.obs_normalizer is not None:
             batch = self.obs_normalizer(batch)
         actions, _ = self.model.predict(batch, deterministic=True)
-        return dict(zip(keys, np.asarray(actions)))
+        return np.asarray(actions)
 
 
 def resolve_model_path(spec: str) -> Path:

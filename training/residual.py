@@ -31,8 +31,8 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
+from baselines.base import BatchPolicy
 from baselines.lee_chong import LeeChongPolicy
-from swarm_env.episode import Policy
 
 BaseAct = Callable[[np.ndarray], np.ndarray]
 
@@ -92,15 +92,15 @@ class ResidualActions(VecEnvWrapper):
         return obs, rewards, dones, infos
 
 
-class ResidualPolicy:
+class ResidualPolicy(BatchPolicy):
     """A residual model acting through the PettingZoo API: ``compose(rules(o), model(o))``.
 
     ``learned`` is the policy of the residual (e.g. ``training.policy_specs.SB3Policy``),
-    ``rules`` the base controller (a ``LeeChongPolicy`` built on the same env). Both are
-    called on the same observation dict, so both see exactly what the robot sees.
+    ``rules`` the base controller (a ``LeeChongPolicy`` built on the same env). Both act on
+    the same observation batch, so both see exactly what the robot sees.
     """
 
-    def __init__(self, learned: Policy, rules: LeeChongPolicy, scale: float) -> None:
+    def __init__(self, learned: BatchPolicy, rules: LeeChongPolicy, scale: float) -> None:
         self.learned = learned
         self.rules = rules
         self.scale = float(scale)
@@ -115,14 +115,15 @@ class ResidualPolicy:
         """The rule controller's behaviour codes of the last call."""
         return self.rules.last_behavior
 
-    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        keys = list(observations)
-        if not keys:
-            self.rules(observations)  # keeps last_behavior consistent (empty)
-            return {}
-        base = self.rules(observations)
-        residual = self.learned(observations)
-        actions = compose(
-            np.stack([base[a] for a in keys]), np.stack([residual[a] for a in keys]), self.scale
-        )
-        return dict(zip(keys, actions))
+    def act(self, batch: np.ndarray) -> np.ndarray:
+        """(N, obs_dim) observations -> (N, 2) float32 ``compose(rules, learned)``."""
+        return compose(self.rules.act(batch), self.learned.act(batch), self.scale)
+
+    def seed(self, seed: int) -> None:
+        """Seed both parts (neither draws at random today)."""
+        self.rules.seed(seed)
+        self.learned.seed(seed)
+
+    def no_agents(self) -> None:
+        """Keeps the rules' ``last_behavior`` consistent (empty)."""
+        self.rules.no_agents()

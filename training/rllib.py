@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from baselines.base import BatchPolicy, observation_batch
 from swarm_env.params import FlockingParams
 from training.run_folder import RUN_FILES
 
@@ -664,7 +665,7 @@ def module_dir(checkpoint: Path, module_id: str) -> Path:
     return checkpoint / "learner_group" / "learner" / "rl_module" / module_id
 
 
-class RLlibPolicy:
+class RLlibPolicy(BatchPolicy):
     """The deterministic policy of RLlib PPO modules, acting for every robot at once.
 
     The robots' observations are stacked into one ``(N, obs_dim)`` tensor; the actor
@@ -715,23 +716,24 @@ class RLlibPolicy:
         action = self.low + (mean + 1.0) * (self.high - self.low) / 2.0
         return np.clip(action, self.low, self.high)
 
-    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    def __call__(self, observations: Mapping[str, Any]) -> dict[str, Any]:
         """Observation dict -> action dict, one batched pass for all robots.
 
         With one module per robot, the rows are stacked in the modules' order and each
         action goes back to its robot by name, whatever the order of the dict's keys;
         ``ValueError`` if the robots are not the modules'."""
+        if self.names is None:
+            return super().__call__(observations)
         keys = list(observations)
         if not keys:
             return {}
-        if self.names is None:
-            return dict(zip(keys, self.act(np.stack([observations[a] for a in keys]))))
         if set(keys) != set(self.names) or len(keys) != len(self.names):
             raise ValueError(
                 f"policy {self.name!r} has one module per robot for {self.names[0]}.."
                 f"{self.names[-1]}; the observations are of {sorted(keys)}"
             )
-        actions = self.act(np.stack([observations[m] for m in self.names]))
+        _, batch = observation_batch({m: observations[m] for m in self.names})
+        actions = self.act(batch)
         row = {m: i for i, m in enumerate(self.names)}
         return {a: actions[row[a]] for a in keys}
 

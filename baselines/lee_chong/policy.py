@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from baselines.base import BatchPolicy, cap_norm
 from baselines.lee_chong.choices import ControllerChoices
 from baselines.lee_chong.configurations import configuration_sites
 from baselines.lee_chong.geometry import (
@@ -61,7 +62,7 @@ def _yield_fraction(
     return t.min(axis=1, initial=1.0)
 
 
-class LeeChongPolicy:
+class LeeChongPolicy(BatchPolicy):
     """The paper's rule controller as a policy: observation in, action out, per robot.
 
     Reads ``d_u``, SB, ``d_v``, ``max_step`` and the observation layout from
@@ -269,35 +270,9 @@ class LeeChongPolicy:
     def act(self, batch: ArrayLike) -> NDArray[np.float32]:
         """(N, obs_dim) observations -> (N, 2) float32 actions (fraction of max_step)."""
         target, codes = self.targets(batch)
-        action = target / self.params.max_step
-        norm = np.hypot(action[:, 0], action[:, 1])
-        action = action / np.maximum(norm, 1.0)[:, None]
         self.last_behavior = codes
-        return action.astype(np.float32)
+        return cap_norm(target / self.params.max_step)
 
-    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """PettingZoo observation dict -> action dict with the same keys."""
-        keys = list(observations)
-        if not keys:
-            self.last_behavior = np.zeros(0, dtype=np.int8)
-            return {}
-        # One np.array call builds the batch (np.stack of N small arrays costs several times
-        # more); ``act`` checks its dtype and converts it.
-        values = list(observations.values())
-        error: ValueError | None = None
-        try:
-            batch = np.array(values)
-        except ValueError as err:  # ragged shapes
-            error, batch = err, np.empty(0)
-        if batch.ndim != 2:
-            shapes = {k: np.shape(v) for k, v in zip(keys, values)}
-            odd = next((k for k in keys if shapes[k] != shapes[keys[0]]), None)
-            if odd is None and len(shapes[keys[0]]) == 1 and error is not None:
-                raise error  # the shapes are fine: numpy's own message says what is wrong
-            seen = f"{keys[0]} has shape {shapes[keys[0]]}"
-            if odd is not None:
-                seen += f", {odd} has shape {shapes[odd]}"
-            raise ValueError(
-                f"observations must be one 1-D array per agent, all of the same length; {seen}"
-            ) from error
-        return dict(zip(keys, self.act(batch)))
+    def no_agents(self) -> None:
+        """No robot left: no behaviour codes either."""
+        self.last_behavior = np.zeros(0, dtype=np.int8)
