@@ -85,6 +85,7 @@ from swarm_env.checks import (
 from swarm_env.clitools import CommandError, Parser, check_writable, positive_int
 from swarm_env.params import FlockingParams
 from swarm_env.scenarios import SCENARIOS
+from swarm_env.tables import format_interval, format_number
 from training.harness import (
     METRICS,
     EpisodeTask,
@@ -811,27 +812,13 @@ def score(
     return dict(zip((m.key for m in metrics), iqm_ci(scores, seed=0), strict=True))
 
 
-def _fmt(x: float) -> str:
-    if not math.isfinite(x):
-        return "—" if math.isnan(x) else ("∞" if x > 0 else "−∞")
-    if x == 0:
-        return "0"
-    if abs(x) >= 100:
-        return f"{x:.0f}"
-    if abs(x) >= 1:
-        return f"{x:.2f}"
-    if abs(x) >= 0.01:
-        return f"{x:.3f}"
-    return f"{x:.1e}"
+_fmt = format_number
 
 
 def cell_text(v: MetricSummary) -> str:
-    """``mean [low, high]``, or the mean alone when the interval has no width."""
-    if v.n == 0:
-        return "—"
-    if v.low == v.high:
-        return _fmt(v.mean)
-    return f"{_fmt(v.mean)} [{_fmt(v.low)}, {_fmt(v.high)}]"
+    """``mean [low, high]``, or the mean alone when the interval has no width
+    (``swarm_env.tables.format_interval``)."""
+    return format_interval(v.mean, v.low, v.high, v.n)
 
 
 def _arrow(m: MetricSpec) -> str:

@@ -19,29 +19,15 @@ import numpy as np
 from baselines.plots import plot_neighbor_counts
 from swarm_env.episode import EpisodeRecord, write_json
 from swarm_env.render import save_figure
+from swarm_env.tables import format_interval
 from training.harness import METRICS, EvaluationResults, MetricSpec, MetricSummary
 
 TB_REWARD_TAG = "rollout/ep_rew_mean"
 
 
-def _fmt(x: float) -> str:
-    """A number in a table: about three significant digits, no exponent for usual values."""
-    if not math.isfinite(x):
-        return "—" if math.isnan(x) else ("inf" if x > 0 else "-inf")
-    a = abs(x)
-    if a >= 100:
-        return f"{x:.1f}"
-    if a >= 1 or a == 0:
-        return f"{x:.2f}"
-    if a >= 0.01:
-        return f"{x:.3f}"
-    return f"{x:.2e}"
-
-
 def _cell(v: MetricSummary) -> str:
-    if v.n == 0:
-        return "—"
-    return f"{_fmt(v.mean)} [{_fmt(v.low)}, {_fmt(v.high)}]"
+    """``mean [low, high]`` as on every page (``swarm_env.tables``)."""
+    return format_interval(v.mean, v.low, v.high, v.n)
 
 
 def _metric_label(m: MetricSpec, n_seeds: int, n: set[int]) -> str:
