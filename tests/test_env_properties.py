@@ -325,3 +325,21 @@ def test_reset_infos_carry_the_step_infos_keys_with_zero_terms() -> None:
         assert all(reset_infos[agent][k] == 0.0 for k in TERMS)
         assert reset_infos[agent]["contact"] is False
     assert reset_infos["robot_0"] is not reset_infos["robot_1"]  # one dict per agent
+
+
+def test_the_infos_are_generated_from_the_reward_terms() -> None:
+    """Each agent's infos hold every term of ``rewards.TERMS``, in order, then the contact
+    flag; the builder writes them from the keys it is given, so a new term needs no edit."""
+    from swarm_env.env import INFO_KEYS, _infos_builder
+
+    assert (*TERMS, "contact") == INFO_KEYS
+    env = flocking_v0.parallel_env(n_robots=3, max_cycles=2)
+    _, infos = env.reset(seed=0)
+    assert all(tuple(i) == INFO_KEYS for i in infos.values())
+    _, _, _, _, infos = env.step({a: np.zeros(2) for a in env.agents})
+    assert all(tuple(i) == INFO_KEYS for i in infos.values())
+    build = _infos_builder(("x", "new_term"))
+    assert build(["r0", "r1"], [1, 2], [3.0, 4.0]) == {
+        "r0": {"x": 1, "new_term": 3.0},
+        "r1": {"x": 2, "new_term": 4.0},
+    }
