@@ -306,6 +306,6 @@ def test_a_method_cell_says_how_many_training_seeds_had_a_value():
     header, rows = ev.table_rows(res, "open")
     assert header == ["metric", "m (IQM, 3 training seeds)"]
     by_key = dict(zip(ev.METRIC_KEYS, rows))
-    assert by_key["time_to_90pct_arrival_s"][1] == "5.00 [5.00, 5.00] (1 of 3 seeds)"
+    assert by_key["time_to_90pct_arrival_s"][1] == "5.00 (1 of 3 seeds)"  # no width: the mean alone
     assert by_key["time_to_90pct_arrival_s"][0] == "time to 90% arrival (s) ↓"  # no episode note
-    assert by_key["final_goal_progress"][1] == "1.00 [0.00, 2.00]"
+    assert by_key["final_goal_progress"][1] == "1.00 [0, 2.00]"  # swarm_env.tables: a zero is "0"

@@ -164,9 +164,11 @@ def patch_gap(pos: np.ndarray) -> float:
 def test_gated_unification_unifies_two_swarms_side_by_side() -> None:
     # Facing edges 1.6 d_u apart: not linked, but within SB of each other. The robots facing
     # the gap see another swarm and unify; with s1 from the other swarm ("gated") the
-    # patches join and stay one swarm.
+    # patches join and stay one swarm. With the goal at infinity, where "gated" (one
+    # triangle per robot) was measured; under the light source at a point the patches are
+    # still two at steps 100 and 200 and joined at 300.
     start = two_patches(2.8, 0.0)
-    env = make_env(scenario="open", n_robots=38)
+    env = make_env(scenario="open", n_robots=38, goal="direction")
     params = inner(env).params
     assert metrics.n_components(start, params.link_distance) == 2
     policy = LeeChongPolicy(env, reading="gated")

@@ -252,9 +252,10 @@ def test_reproduce_follows_the_same_rule_and_records_its_regeneration_command(
     monkeypatch.chdir(tmp_path)
     parse = R.reproduce_parser().parse_args
     plan = R.plan_reproduce(parse([]))
-    assert plan.out == Path("runs") / "reproduce" and plan.seeds == (0, 1, 2)
+    assert plan.out == Path("runs") / "reproduce"
+    assert plan.seeds == R.DEFAULT_SEEDS == (0, 1, 2, 79412, 42971)
     assert plan.steps == 1000 and plan.command == "swarm-env reproduce"
-    assert len(plan.jobs) == len(R.READINGS) * len(R.experiments(1000, 3000)) * 3
+    assert len(plan.jobs) == len(R.READINGS) * len(R.experiments(1000, 3000)) * len(R.DEFAULT_SEEDS)
     docs = tmp_path / "docs"
     docs.mkdir()
     (docs / "environment.md").write_text("")
