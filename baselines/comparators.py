@@ -36,9 +36,9 @@ PAPER_D = 7.0
 
 
 class ObservationPolicy(BatchPolicy):
-    """What every comparator shares: the constructor's env/params rule, the batch check and
-    the PettingZoo dict path. Subclasses implement ``controls(obs)`` -> (N, 2) actions before
-    the norm cap."""
+    """What every comparator shares: the constructor's env/params rule and the batch check
+    (the PettingZoo dict path and the norm cap are ``BatchPolicy``'s). Subclasses implement
+    ``controls(obs)`` -> (N, 2) actions before the norm cap."""
 
     name: ClassVar[str] = "ObservationPolicy"
 
