@@ -538,3 +538,19 @@ def test_n_neighbors_all_reaches_the_env_and_a_typo_is_refused(
     argv += ["--no-progress", "--no-plots", "--resamples", "100", "--out", str(out)]
     assert ev.main([*argv, "--policies", "rules", "--n-neighbors", "all"]) == 0
     assert '"n_neighbors": "all"' in (out / "results.json").read_text()
+
+
+def test_evaluate_records_its_command_and_commit(tmp_path: Path) -> None:
+    """The output folder says what wrote it, as the leaderboard's page does."""
+    from training.report import source_commit
+
+    out = tmp_path / "eval"
+    argv = ["--scenarios", "open", "--seeds", "0", "--n-robots", "4", "--max-cycles", "4"]
+    argv += ["--no-progress", "--no-plots", "--resamples", "100", "--out", str(out)]
+    assert ev.main([*argv, "--policies", "zero"]) == 0
+    doc = json.loads((out / "results.json").read_text())
+    command = "swarm-env evaluate " + " ".join(argv) + " --policies zero"
+    assert doc["command"] == command
+    assert doc["commit"] == source_commit() != ""
+    head = (out / "results.md").read_text().split("\n")[2]
+    assert head == f"Written by `{command}` at commit {doc['commit']}."

@@ -39,6 +39,7 @@ are the same as in one process.
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -116,6 +117,7 @@ from training.report import (
     plot_metrics,
     read_learning_curves,
     seed_table_rows,
+    source_commit,
     table_rows,
     write_csv,
     write_outputs,
@@ -407,7 +409,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FanOutError as e:  # Ray could not be reached: nothing ran
         raise CommandError(str(e)) from None
     print(format_text(results))
-    written = write_outputs(results, inputs.out, plots=not args.no_plots)
+    words = sys.argv[1:] if argv is None else list(argv)
+    provenance = {
+        "command": shlex.join(["swarm-env", "evaluate", *words]),
+        "commit": source_commit(),
+    }
+    written = write_outputs(results, inputs.out, plots=not args.no_plots, provenance=provenance)
     if args.tb_logdir is not None:
         written += write_learning_curves(args.tb_logdir, inputs.out)
     print(f"wrote {inputs.out}/: " + ", ".join(p.name for p in written))

@@ -52,7 +52,6 @@ import hashlib
 import json
 import math
 import os
-import subprocess
 import sys
 import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -106,6 +105,7 @@ from training.policy_specs import (
     resolve_model_path,
     run_config_files,
 )
+from training.report import source_commit
 
 EPISODES_FILE = "episodes.jsonl"
 NEWLINE = b"\n"
@@ -627,17 +627,7 @@ def stale_episodes(episodes: Mapping[str, Any], fingerprints: Mapping[str, str |
     }
 
 
-def _commit() -> str:
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            check=True,
-            cwd=Path(__file__).resolve().parent,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+_commit = source_commit
 
 
 def _nan_to_none(row: dict[str, Any]) -> dict[str, Any]:

@@ -10,6 +10,7 @@ import csv
 import io
 import math
 import re
+import subprocess
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -148,11 +149,28 @@ def _md_table(header: list[str], rows: list[list[str]]) -> str:
     return out
 
 
-def format_markdown(results: EvaluationResults) -> str:
+def source_commit() -> str:
+    """The short commit of the code that runs (``git rev-parse --short HEAD`` in this
+    package's checkout), or ``"unknown"`` outside a git checkout."""
+    try:
+        return subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=Path(__file__).resolve().parent,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def format_markdown(results: EvaluationResults, provenance: Mapping[str, str] | None = None) -> str:
     """The results as a markdown document, one table per scenario, and per method a table
-    of its training seeds."""
+    of its training seeds; ``provenance`` (``command``, ``commit``) heads it if given."""
     out = io.StringIO()
     out.write("# Evaluation results\n\n")
+    if provenance:
+        out.write(f"Written by `{provenance['command']}` at commit {provenance['commit']}.\n\n")
     out.write(f"Policies: {', '.join(f'`{p}`' for p in results.policies)}. ")
     if results.methods:
         out.write(
@@ -389,20 +407,26 @@ def output_names(
     return names
 
 
-def write_outputs(results: EvaluationResults, out: Path, plots: bool = True) -> list[Path]:
+def write_outputs(
+    results: EvaluationResults,
+    out: Path,
+    plots: bool = True,
+    provenance: Mapping[str, str] | None = None,
+) -> list[Path]:
     """Write ``results.md``, ``results.csv`` (summary per policy), ``episodes.csv`` (one row
     per episode), ``results.json``, ``aggregate.csv`` (per method: the IQM across its
     training seeds; only if there are methods) and, with ``plots``,
-    ``fig8_<scenario>.png`` and ``metrics_<scenario>.png`` into ``out``. Returns the paths
-    written."""
+    ``fig8_<scenario>.png`` and ``metrics_<scenario>.png`` into ``out``. ``provenance``
+    (``command``: the command line, ``commit``: ``source_commit()``) is recorded at the head
+    of ``results.md`` and in ``results.json``. Returns the paths written."""
     out.mkdir(parents=True, exist_ok=True)
     written = []
     md = out / "results.md"
-    md.write_text(format_markdown(results), encoding="utf-8")
+    md.write_text(format_markdown(results, provenance), encoding="utf-8")
     written.append(md)
     written.append(write_csv(out / "results.csv", results.summary_rows()))
     written.append(write_csv(out / "episodes.csv", results.episodes))
-    written.append(write_json(out / "results.json", results.to_json()))
+    written.append(write_json(out / "results.json", {**(provenance or {}), **results.to_json()}))
     if results.methods:
         written.append(write_csv(out / "aggregate.csv", results.aggregate_rows()))
     if plots:
