@@ -98,15 +98,21 @@ def configuration_sites(
     near = near_all[np.arange(n)[:, None], order]
     positions = frame.positions[np.arange(n)[:, None], order]
     a, b = _slot_pairs(m)
-    za, zb = positions[:, a], positions[:, b]  # (N, P)
+    # The pairs of two robots within reach, as one flat list; of them, the lattice edges
+    # make sites (M,). (Flat, not (N, P): most rows have fewer robots within reach than
+    # the fullest one.)
+    both = near[:, a] & near[:, b]  # (N, P)
+    owner, pair = both.nonzero()
+    za, zb = positions[owner, a[pair]], positions[owner, b[pair]]
     edge = zb - za
     length = np.abs(edge)
-    edge_ok = near[:, a] & near[:, b] & (np.abs(length - d_u) <= tol)
-    # Only the pairs that are lattice edges make sites: gather them into one flat list (M,).
-    owner, pair = edge_ok.nonzero()
-    e = edge[owner, pair]
-    midpoint = 0.5 * (za[owner, pair] + zb[owner, pair])
-    normal = 1j * e / length[owner, pair]
+    is_edge = np.abs(length - d_u) <= tol
+    owner, pair = owner[is_edge], pair[is_edge]
+    za, zb, e, length = za[is_edge], zb[is_edge], edge[is_edge], length[is_edge]
+    edge_ok = np.zeros(both.shape, dtype=bool)
+    edge_ok[owner, pair] = True
+    midpoint = 0.5 * (za + zb)
+    normal = 1j * e / length
     normal = np.where((midpoint * np.conj(normal)).real > 0, -normal, normal)  # r_i's side
     site = midpoint + (0.5 * SQRT3 * d_u) * normal  # ALGORITHM-1's fixed point for the pair
     # Squared distances from each site to every robot its owner sees (M, K); hidden: far.
@@ -127,11 +133,11 @@ def configuration_sites(
     # |site| <= (reach + 1)·d_u, so one configuration outweighs any difference in distance.
     cost = np.full(edge_ok.shape, np.inf)
     cost[owner, pair] = np.sqrt(own2) - (2.0 * (reach + 1.0) * d_u) * score
-    angle = np.zeros(edge_ok.shape)
-    angle[owner, pair] = np.arctan2(site.imag, site.real)
+    key = np.full(edge_ok.shape, tie_key(np.zeros(1))[0])  # where there is no site: angle 0
+    key[owner, pair] = tie_key(np.arctan2(site.imag, site.real))
     allowed = np.zeros(edge_ok.shape, dtype=bool)
     allowed[owner, pair] = eligible
-    best, found = pick_least(cost, allowed, tie_key(angle), TIE * d_u)
+    best, found = pick_least(cost, allowed, key, TIE * d_u)
     rows = np.arange(n)
     index = np.zeros(edge_ok.shape, dtype=np.intp)  # pair -> its place in the flat list
     index[owner, pair] = np.arange(len(owner))
@@ -140,6 +146,6 @@ def configuration_sites(
     best_site = np.where(found, site[chosen] if len(owner) else 0j, 0j)
     own = np.abs(best_site) < OWN_SITE * d_u
     ok = found & np.where(own, best_score >= current, best_score >= current + gain)
-    target = phi_interaction(za[rows, best], zb[rows, best], 0.0, d_u, 1.0 + 0j)
+    target = phi_interaction(positions[rows, a[best]], positions[rows, b[best]], 0.0, d_u, 1.0 + 0j)
     s1, s2 = order[rows, a[best]], order[rows, b[best]]
     return Sites(ok, target, s1.astype(np.intp), s2.astype(np.intp), best_score, current)
