@@ -9,6 +9,7 @@ import io
 import json
 import os
 import pickle
+import shlex
 import subprocess
 import sys
 import time
@@ -285,6 +286,12 @@ def evaluate_files(out: Path, models: list[Path], fan: list[str]) -> dict[str, b
     with contextlib.redirect_stdout(printed):
         assert run_evaluate(argv) == 0
     files = {p.name: p.read_bytes() for p in sorted(out.iterdir())}
+    # The command line (with its --out and --jobs) heads results.md and results.json: the
+    # rest must be the same bytes whatever the fan-out.
+    command = shlex.join(["swarm-env", "evaluate", *argv]).encode()
+    for name in ("results.md", "results.json"):
+        assert files[name].count(command) == 1, name
+        files[name] = files[name].replace(command, b"COMMAND")
     return {**files, "stdout": printed.getvalue().replace(str(out), "OUT").encode()}
 
 
