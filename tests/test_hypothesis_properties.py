@@ -335,6 +335,24 @@ def test_vec_env_world_0_replays_the_parallel_env(case: Case, n_worlds: int) -> 
         np.testing.assert_array_equal(venv.envs[0].positions, par.unwrapped.positions)
 
 
+def check_permutation(
+    policy: LeeChongPolicy, obs: dict[str, np.ndarray], agents: list[str], random: Any
+) -> None:
+    """Permuting the rows of the batch permutes the actions and behaviour codes bit for bit,
+    and the dict form, keys in another order, gives each agent its own action."""
+    batch = np.stack(list(obs.values()))
+    perm = np.array(random.sample(range(len(batch)), len(batch)))
+    acts = policy.act(batch)
+    codes = policy.last_behavior.copy()
+    np.testing.assert_array_equal(policy.act(batch[perm]), acts[perm])
+    np.testing.assert_array_equal(policy.last_behavior, codes[perm])
+    keys = [agents[i] for i in perm]
+    shuffled = policy({k: obs[k] for k in keys})
+    assert list(shuffled) == keys
+    for k, i in zip(keys, perm):
+        np.testing.assert_array_equal(shuffled[k], acts[i])
+
+
 @PROPERTY
 @given(cases(max_robots=16), st.randoms(use_true_random=False))
 def test_rule_policy_permutes_with_the_robots(case: Case, random: Any) -> None:
@@ -344,18 +362,7 @@ def test_rule_policy_permutes_with_the_robots(case: Case, random: Any) -> None:
     for actions in case.actions:
         if not env.agents:
             obs, _ = env.reset()
-        batch = np.stack(list(obs.values()))
-        perm = np.array(random.sample(range(case.n), case.n))
-        acts = policy.act(batch)
-        codes = policy.last_behavior.copy()
-        np.testing.assert_array_equal(policy.act(batch[perm]), acts[perm])
-        np.testing.assert_array_equal(policy.last_behavior, codes[perm])
-        # The dict form: keys in another order, each agent still gets its own action.
-        keys = [env.agents[i] for i in perm]
-        shuffled = policy({k: obs[k] for k in keys})
-        assert list(shuffled) == keys
-        for k, i in zip(keys, perm):
-            np.testing.assert_array_equal(shuffled[k], acts[i])
+        check_permutation(policy, obs, env.agents, random)
         # Step on the drawn actions, so that the next observations are varied.
         obs, *_ = env.step(as_dict(env, actions))
 
@@ -732,18 +739,7 @@ def test_rule_policy_permutes_with_the_robots_robust(case: Case, random: Any) ->
             obs, _ = env.reset()
         step_obs = obs  # the step's observations, the agents that just failed included
         obs = {a: obs[a] for a in env.agents}  # the live agents' (noisy) observations
-        n = len(obs)
-        batch = np.stack(list(obs.values()))
-        perm = np.array(random.sample(range(n), n))
-        acts = policy.act(batch)
-        codes = policy.last_behavior.copy()
-        np.testing.assert_array_equal(policy.act(batch[perm]), acts[perm])
-        np.testing.assert_array_equal(policy.last_behavior, codes[perm])
-        keys = [env.agents[i] for i in perm]
-        shuffled = policy({k: obs[k] for k in keys})
-        assert list(shuffled) == keys
-        for k, i in zip(keys, perm):
-            np.testing.assert_array_equal(shuffled[k], acts[i])
+        check_permutation(policy, obs, env.agents, random)
         if random.random() < 0.5:
             obs, *_ = env.step(live_actions(env, actions))
         else:  # the policy on the step's dict: its actions for failed agents are ignored
