@@ -23,14 +23,13 @@ link flicker of one or two steps is not read as a split.
 from __future__ import annotations
 
 import itertools
-import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from swarm_env.episode import EpisodeRecord
+from swarm_env.episode import EpisodeRecord, last_or_nan
 
 Records = Mapping[str, Sequence[EpisodeRecord]]
 
@@ -397,15 +396,11 @@ def _hexatic(rec: EpisodeRecord) -> float:
 
 
 def _psi6_six(rec: EpisodeRecord) -> float:
-    return _last_or_nan(rec.psi6_six_nearest)
+    return last_or_nan(rec.psi6_six_nearest)
 
 
 def _psi6_global(rec: EpisodeRecord) -> float:
-    return _last_or_nan(rec.psi6_global)
-
-
-def _last_or_nan(series: Sequence[float]) -> float:
-    return float(series[-1]) if len(series) else math.nan
+    return last_or_nan(rec.psi6_global)
 
 
 MEASURES: tuple[tuple[str, str, str, Callable[[EpisodeRecord], Any]], ...] = (

@@ -184,8 +184,8 @@ class EpisodeRecord:
             "final_six_neighbors": self.six_neighbors[-1],
             "final_hexatic_order": self.hexatic_order[-1],
             "final_psi6_local": self.hexatic_order[-1],
-            "final_psi6_six_nearest": _last(self.psi6_six_nearest),
-            "final_psi6_global": _last(self.psi6_global),
+            "final_psi6_six_nearest": last_or_nan(self.psi6_six_nearest),
+            "final_psi6_global": last_or_nan(self.psi6_global),
             "final_largest_swarm_aspect_ratio": self.largest_swarm_aspect_ratio[-1],
             "final_close_pairs": self.close_pairs[-1],
             "final_deviation_energy": self.deviation_energy[-1],
@@ -205,7 +205,7 @@ class EpisodeRecord:
         }
 
 
-def _last(series: Sequence[float]) -> float:
+def last_or_nan(series: Sequence[float]) -> float:
     """The last value of a series, NaN if it is empty (a record built by hand without it)."""
     return float(series[-1]) if len(series) else math.nan
 
