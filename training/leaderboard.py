@@ -627,9 +627,6 @@ def stale_episodes(episodes: Mapping[str, Any], fingerprints: Mapping[str, str |
     }
 
 
-_commit = source_commit
-
-
 def _nan_to_none(row: dict[str, Any]) -> dict[str, Any]:
     """The row with each NaN metric as None: the file stays strict JSON (null)."""
     metrics = {
@@ -742,7 +739,7 @@ def run_pending(
     from tqdm.auto import tqdm
 
     chunk = 12 * jobs  # a new pool per chunk: big enough that its start-up does not count
-    commit = _commit()
+    commit = source_commit()
     path.parent.mkdir(parents=True, exist_ok=True)
     note = mend_tail(path, repair=True)  # the rows below start a line of their own
     if note:
@@ -800,9 +797,6 @@ def score(
         return {m.key: bootstrap_ci(values(controller.specs[0], m.key), seed=0) for m in metrics}
     scores = [[_finite_mean(values(spec, m.key)) for m in metrics] for spec in controller.specs]
     return dict(zip((m.key for m in metrics), iqm_ci(scores, seed=0), strict=True))
-
-
-_fmt = format_number
 
 
 def cell_text(v: MetricSummary) -> str:
@@ -963,8 +957,9 @@ def judge_claim(
         )
         holds &= ok
         evidence.append(
-            f"{axis.option} = {level}: DM error {_fmt(dm)}, one swarm {_fmt(one)}, "
-            f"inside an obstacle {_fmt(inside)}: {'ok' if ok else 'fails'}"
+            f"{axis.option} = {level}: DM error {format_number(dm)}, "
+            f"one swarm {format_number(one)}, "
+            f"inside an obstacle {format_number(inside)}: {'ok' if ok else 'fails'}"
         )
     return holds, evidence
 
@@ -1044,7 +1039,7 @@ def format_page(
             f"**{_verdict(holds)}** for `{claim.controller}` over `{claim.option}`. "
             f"Rule (`training.leaderboard.judge_claim`): at every level, final Distance-Matrix "
             f"error ≤ {claim.max_dm_error}, a fraction of episodes ending as one swarm at most "
-            f"{_fmt(claim.max_one_swarm_drop)} below its value at `{claim.option}` = "
+            f"{format_number(claim.max_one_swarm_drop)} below its value at `{claim.option}` = "
             f"{_axis(plan, claim.option).levels[0]}, and no robot-step inside an obstacle.",
             "",
             *(f"- {e}" for e in evidence),
