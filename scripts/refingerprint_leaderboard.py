@@ -38,7 +38,12 @@ from training.leaderboard import (
     spec_fingerprint,
     stale_episodes,
 )
-from training.policy_specs import _find_key, read_run_config, resolve_model_path
+from training.policy_specs import (
+    algorithm_name,
+    read_run_config,
+    residual_config,
+    resolve_model_path,
+)
 
 
 def legacy_fingerprint(spec: str) -> str:
@@ -56,10 +61,10 @@ def why_not(spec: str, row: dict) -> str | None:
     if row.get("fingerprint") != legacy_fingerprint(spec):
         return "its fingerprint is not the old digest of today's model file"
     config = read_run_config(resolve_model_path(spec))
-    residual = config.get("residual") if isinstance(config.get("residual"), dict) else {}
-    if residual.get("base"):
-        return f"its run config acts as a residual on {residual['base']!r}"
-    algo = str(_find_key(config, "algo") or _find_key(config, "algorithm") or "PPO")
+    residual = residual_config(spec, config)
+    if residual.base:
+        return f"its run config acts as a residual on {residual.base!r}"
+    algo = algorithm_name(config)
     if algo.upper() != "PPO":
         return f"its run config names the algorithm {algo!r}"
     return None

@@ -306,6 +306,12 @@ def _find_key(config: Mapping[str, Any], key: str) -> Any:
     return None
 
 
+def algorithm_name(config: Mapping[str, Any]) -> str:
+    """The SB3 algorithm a run config names (key ``algo`` or ``algorithm``; default PPO,
+    what ``swarm-env train`` trains)."""
+    return str(_find_key(config, "algo") or _find_key(config, "algorithm") or "PPO")
+
+
 def model_policy(spec: str) -> PolicyFactory:
     """The factory of a saved SB3 model (``model:PATH`` or ``PATH.zip``), loaded once.
 
@@ -328,7 +334,7 @@ def model_policy(spec: str) -> PolicyFactory:
         config = read_run_config(path)
     except ValueError as e:
         raise ValueError(f"policy {spec!r}: {e}") from None
-    algo_name = str(_find_key(config, "algo") or _find_key(config, "algorithm") or "PPO")
+    algo_name = algorithm_name(config)
     algo = getattr(sb3, algo_name.upper(), None)
     if algo is None:
         raise ValueError(f"policy {spec!r}: unknown SB3 algorithm {algo_name!r} in its config")
