@@ -34,9 +34,9 @@ def _infos_builder(keys: tuple[str, ...]) -> Any:
     """``build(agents, *columns) -> {agent: {key: value}}``, generated from ``keys``.
 
     The per-agent infos are built every step for every agent; a dict literal is about twice
-    as fast as ``dict(zip(keys, row))`` (0.45 against 0.91 µs per agent at N = 1,000), so the
-    literal is written from ``keys`` once, at import: a new reward term in ``TERMS`` is in
-    the infos with nothing else to edit."""
+    as fast as ``dict(zip(keys, row))`` (0.45 against 0.91 µs per agent at N = 1,000, timed
+    with timeit), so the literal is written from ``keys`` once, at import: a new reward term
+    in ``TERMS`` is in the infos with nothing else to edit."""
     names = [f"v{i}" for i in range(len(keys))]
     body = ", ".join(f"{k!r}: {v}" for k, v in zip(keys, names))
     source = (
