@@ -19,6 +19,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from swarm_env import metrics as M
+from swarm_env.registry import SERIES
 
 
 @runtime_checkable
@@ -86,32 +87,13 @@ class EpisodeRecord:
     ) -> None:
         """Record one state: its ``metrics()`` dict, the policy's behaviour counts, and the
         change of the swarm count the failures since the last record explain (``run_episode``
-        computes it; 0 without failures). A metrics dict without the ψ6 keys of
-        ``psi6_six_nearest`` and ``psi6_global`` records NaN for them."""
-        self.t.append(int(metrics["t"]))
+        computes it; 0 without failures). Each series of ``registry.SERIES`` is read from
+        ``metrics``; a metrics dict without the ψ6 keys of ``psi6_six_nearest`` and
+        ``psi6_global`` (the optional series) records NaN for them."""
+        values = [(series.name, series.read(metrics)) for series in SERIES]
+        for name, value in values:
+            getattr(self, name).append(value)
         self.failure_swarm_changes.append(int(failure_swarm_change))
-        for key in ("psi6_six_nearest", "psi6_global"):
-            getattr(self, key).append(float(metrics.get(key, math.nan)))
-        self.neighbor_histogram.append([int(v) for v in metrics["neighbor_histogram"]])
-        for key in (
-            "mean_neighbors_at_du",
-            "distance_matrix_error",
-            "goal_progress",
-            "arrival_fraction",
-            "min_pair_distance",
-            "min_obstacle_clearance",
-            "hexatic_order",
-            "largest_swarm_aspect_ratio",
-            "deviation_energy",
-            "relative_connectivity",
-            "cohesion_radius",
-            "order_parameter",
-        ):
-            getattr(self, key).append(float(metrics[key]))
-        self.velocity_mismatch.append(float(metrics["velocity_mismatch"]))
-        for key in ("n_components", "six_neighbors", "close_pairs"):
-            getattr(self, key).append(int(metrics[key]))
-        self.obstacle_contacts.append(int(metrics["obstacle_contacts"]))
         self.behavior_counts.append([int(v) for v in behavior_counts])
 
     @property
@@ -141,6 +123,20 @@ class EpisodeRecord:
         explained = np.cumsum(self.failure_swarm_changes, dtype=np.int64)
         return (np.asarray(self.n_components, dtype=np.int64) - explained).tolist()
 
+    def split_merge_events(self, raw: bool = False) -> tuple[int, int]:
+        """(splits, merges) of ``n_components_motion``: the lasting ones
+        (``metrics.split_merge_events_debounced`` with ``SPLIT_HOLD_STEPS`` over the recorded
+        ``t``), or with ``raw`` every change of the count (``metrics.split_merge_events``)."""
+        motion = self.n_components_motion
+        if raw:
+            return M.split_merge_events(motion)
+        return M.split_merge_events_debounced(motion, self.t, M.SPLIT_HOLD_STEPS)
+
+    def time_to_arrival(self, fraction: float = 0.9) -> float | None:
+        """The first recorded time (s) with ``arrival_fraction >= fraction``, None if never."""
+        reached = np.flatnonzero(np.asarray(self.arrival_fraction) >= fraction)
+        return float(self.t[reached[0]] * self.dt) if len(reached) else None
+
     def summary(self) -> dict[str, Any]:
         """Scalar results of the episode.
 
@@ -157,12 +153,9 @@ class EpisodeRecord:
         state (``final_order_parameter`` and ``final_velocity_mismatch`` of its last step's
         displacements; ``final_psi6_local`` is ``final_hexatic_order``).
         """
-        motion = self.n_components_motion
-        raw_splits, raw_merges = M.split_merge_events(motion)
+        raw_splits, raw_merges = self.split_merge_events(raw=True)
         smoothed = self.n_components_smoothed
-        splits, merges = M.split_merge_events_debounced(motion, self.t, M.SPLIT_HOLD_STEPS)
-        arrival = np.asarray(self.arrival_fraction)
-        reached = np.flatnonzero(arrival >= 0.9)
+        splits, merges = self.split_merge_events()
         final_hist = self.neighbor_histogram[-1]
         return {
             "scenario": self.scenario,
@@ -199,9 +192,7 @@ class EpisodeRecord:
             "min_obstacle_clearance": float(np.min(self.min_obstacle_clearance)),
             "final_goal_progress": self.goal_progress[-1],
             "final_arrival_fraction": self.arrival_fraction[-1],
-            "time_to_90pct_arrival_s": (
-                float(self.t[reached[0]] * self.dt) if len(reached) else None
-            ),
+            "time_to_90pct_arrival_s": self.time_to_arrival(0.9),
         }
 
 
