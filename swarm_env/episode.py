@@ -227,69 +227,120 @@ def run_episode(
     options = {"positions": positions} if positions is not None else None
     obs, _ = env.reset(seed=seed, options=options)
     raw = env.unwrapped
-    p = raw.params
-    scenario_name = p.scenario.name
-    rec = EpisodeRecord(scenario_name, p.n_robots, p.sensing_radius, seed, p.dt)
     n_behaviors = len(getattr(policy, "behaviors", ()))
-    rec.append(raw.metrics(), [0] * n_behaviors)
-    totals = np.zeros(n_behaviors, dtype=np.int64)
-    # With failures: who was alive, and where every robot stood, at the last record.
-    was: tuple[np.ndarray, np.ndarray] | None = None
-    if p.failure_rate > 0.0:
-        was = (raw.world.alive.copy(), raw.world.positions.copy())
-    extra = set(record_at)
-    frames: list[np.ndarray] = []
-    if frame_every:
-        frames.append(raw.render())
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=p.max_cycles, desc=f"{scenario_name} N={p.n_robots}", unit="step")
-    # Each robot's last behaviour code, for the frames: a robot out of the episode (failed)
-    # keeps its last colour, so a policy's codes (one per robot it acted for) fit the N robots.
-    index_of = {a: i for i, a in enumerate(env.possible_agents)}
-    colours = np.zeros(p.n_robots, dtype=np.int64)
+    recorder = _Recorder(raw, seed, n_behaviors, record_every, record_at)
+    film = _Film(raw, env.possible_agents, frame_every)
+    bar = _progress_bar(raw.params) if progress else None
     while env.agents:
-        acting = [index_of[a] for a in obs] if frame_every else []
+        acting = film.acting(obs)
         actions = policy(obs)
         obs, rewards, _, _, _ = env.step(actions)
-        rec.episode_reward += float(sum(rewards.values()))
-        world = raw.world  # live robots only: a failed one is out of the episode's measures
-        live = world.positions if world.all_alive else world.positions[world.alive]
-        rec.inside_obstacle += int(world.field.contains(live).sum())
         behavior = getattr(policy, "last_behavior", None)
-        counts = (
-            np.bincount(np.asarray(behavior), minlength=n_behaviors)
-            if behavior is not None
-            else np.zeros(n_behaviors, dtype=np.int64)
-        )
-        totals += counts
-        if raw.t % record_every == 0 or raw.t in extra or not env.agents:
-            change = 0
-            if was is not None and not np.array_equal(world.alive, was[0]):
-                # The swarms the survivors formed where they stood at the last record, less
-                # the count then: the change the failures explain (n_components_motion).
-                before = M.n_components(was[1][world.alive], p.link_distance)
-                change = before - rec.n_components[-1]
-            rec.append(raw.metrics(), counts.tolist(), change)
-            if was is not None:
-                was = (world.alive.copy(), world.positions.copy())
-        if frame_every and (raw.t % frame_every == 0 or not env.agents):
-            colors = None
-            if behavior is not None:
-                colours[acting] = np.asarray(behavior)
-                colors = colours.copy()
-            caption = f"{scenario_name}  t = {raw.t * p.dt:5.1f} s   swarms: {rec.n_components[-1]}"
-            frames.append(render_with(raw, colors, caption))
+        recorder.step(rewards, _behavior_counts(behavior, n_behaviors), done=not env.agents)
+        film.step(behavior, acting, recorder.rec.n_components[-1], done=not env.agents)
         if bar is not None:
             bar.update(1)
     if bar is not None:
         bar.close()
-    rec.behavior_totals = totals.tolist()
-    rec.final_positions = raw.world.positions.copy()
+    rec = recorder.finish()
     env.close()
-    return rec, frames
+    return rec, film.frames
+
+
+def _behavior_counts(behavior: Any, n_behaviors: int) -> np.ndarray:
+    """Robots per behaviour code in one step (zeros for a policy without codes)."""
+    if behavior is None:
+        return np.zeros(n_behaviors, dtype=np.int64)
+    return np.bincount(np.asarray(behavior), minlength=n_behaviors)
+
+
+def _progress_bar(p: Any) -> Any:
+    """A tqdm bar over the episode's steps."""
+    from tqdm import tqdm
+
+    return tqdm(total=p.max_cycles, desc=f"{p.scenario.name} N={p.n_robots}", unit="step")
+
+
+class _Recorder:
+    """``run_episode``'s record: the reset's state on construction, then per step the
+    reward, the robot-steps inside an obstacle, the behaviour totals and the state at the
+    steps it records (every ``record_every``, those in ``record_at`` and the last)."""
+
+    def __init__(
+        self, raw: Any, seed: int, n_behaviors: int, record_every: int, record_at: Collection[int]
+    ) -> None:
+        p = raw.params
+        self.raw = raw
+        self.rec = EpisodeRecord(p.scenario.name, p.n_robots, p.sensing_radius, seed, p.dt)
+        self.rec.append(raw.metrics(), [0] * n_behaviors)
+        self.totals = np.zeros(n_behaviors, dtype=np.int64)
+        self.every = record_every
+        self.extra = set(record_at)
+        # With failures: who was alive, and where every robot stood, at the last record.
+        self.was: tuple[np.ndarray, np.ndarray] | None = None
+        if p.failure_rate > 0.0:
+            self.was = (raw.world.alive.copy(), raw.world.positions.copy())
+
+    def step(self, rewards: dict[str, float], counts: np.ndarray, done: bool) -> None:
+        """Account for the step just taken, and record its state if it is one to record."""
+        raw, rec = self.raw, self.rec
+        rec.episode_reward += float(sum(rewards.values()))
+        world = raw.world  # live robots only: a failed one is out of the episode's measures
+        live = world.positions if world.all_alive else world.positions[world.alive]
+        rec.inside_obstacle += int(world.field.contains(live).sum())
+        self.totals += counts
+        if raw.t % self.every == 0 or raw.t in self.extra or done:
+            rec.append(raw.metrics(), counts.tolist(), self._failure_change())
+            if self.was is not None:
+                self.was = (world.alive.copy(), world.positions.copy())
+
+    def _failure_change(self) -> int:
+        """The swarms the survivors formed where they stood at the last record, less the
+        count then: the change of the count the failures since then explain
+        (``EpisodeRecord.n_components_motion``); 0 if no robot failed."""
+        world = self.raw.world
+        if self.was is None or np.array_equal(world.alive, self.was[0]):
+            return 0
+        before = M.n_components(self.was[1][world.alive], self.raw.params.link_distance)
+        return before - self.rec.n_components[-1]
+
+    def finish(self) -> EpisodeRecord:
+        """The record, with the behaviour totals and the final positions."""
+        self.rec.behavior_totals = self.totals.tolist()
+        self.rec.final_positions = self.raw.world.positions.copy()
+        return self.rec
+
+
+class _Film:
+    """``run_episode``'s frames: the reset's, then one every ``every`` steps and the last
+    (none if ``every`` is 0), each robot in the colour of its last behaviour code."""
+
+    def __init__(self, raw: Any, agents: Sequence[str], every: int) -> None:
+        self.raw = raw
+        self.every = every
+        self.frames: list[np.ndarray] = []
+        if every:
+            self.frames.append(raw.render())
+        # Each robot's last behaviour code: a robot out of the episode (failed) keeps its
+        # last colour, so a policy's codes (one per robot it acted for) fit the N robots.
+        self.index_of = {a: i for i, a in enumerate(agents)}
+        self.colours = np.zeros(raw.params.n_robots, dtype=np.int64)
+
+    def acting(self, obs: dict[str, Any]) -> list[int]:
+        """The robot indices a policy acts for on ``obs`` (only needed with frames)."""
+        return [self.index_of[a] for a in obs] if self.every else []
+
+    def step(self, behavior: Any, acting: list[int], n_swarms: int, done: bool) -> None:
+        """Render the step just taken if it is one to show."""
+        if not self.every or not (self.raw.t % self.every == 0 or done):
+            return
+        colors = None
+        if behavior is not None:
+            self.colours[acting] = np.asarray(behavior)
+            colors = self.colours.copy()
+        p = self.raw.params
+        caption = f"{p.scenario.name}  t = {self.raw.t * p.dt:5.1f} s   swarms: {n_swarms}"
+        self.frames.append(render_with(self.raw, colors, caption))
 
 
 def render_with(raw: Any, colors: np.ndarray | None, caption: str) -> np.ndarray:
