@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 import shapely
@@ -1314,31 +1314,71 @@ def summary(
     state and are left to the caller.
     """
     pos = _as_positions(positions)
-    du = _positive(d_u, "d_u")
-    sb = 3.5 * du if sensing_radius is None else sensing_radius
-    link = _positive(
-        _default_link_distance(du) if link_distance is None else link_distance, "link_distance"
+    radii = _SummaryRadii.resolve(
+        d_u, sensing_radius, tolerance, link_distance, safety_distance, interaction_range
     )
-    safety = _positive(0.5 * du if safety_distance is None else safety_distance, "safety_distance")
-    tol = _tolerance(tolerance)
-    hexatic_r = _hexatic_radius(du, 1.2)
-    interaction = _interaction_range(du, interaction_range)
-    n = len(pos)
     # Every pair metric below selects its pairs from these by the test of its own radius.
-    widest = max((1 + tol) * du, link, safety, hexatic_r, interaction)
-    pairs = _pairs_within(pos, _positive(widest, "radius"))
-    proximity = _subset(pairs, interaction)
-    links = _subset(pairs, link)
-    counts = _counts_at_du(n, pairs, du, tol)
-    n_swarms, labels = _labels(n, links)
-    hexatic = _nanmean(_hexatic_from_pairs(pos, pairs, hexatic_r))
+    pairs = _pairs_within(pos, _positive(radii.widest, "radius"))
+    out = _neighbour_summary(pos, pairs, radii)
+    progress, arrived = _goal_summary(pos, start_positions, goal_dir, goal_offset)
+    out |= _lattice_summary(pos, pairs, radii)
+    out["min_obstacle_clearance"] = obstacle_clearance(pos, polygons)
+    out["goal_progress"] = progress
+    out["arrival_fraction"] = arrived
+    out |= _flock_summary(pos, pairs, radii)
+    return out
+
+
+class _SummaryRadii(NamedTuple):
+    """The distances ``summary`` measures with, defaults filled in and validated."""
+
+    d_u: float
+    sensing_radius: float
+    link: float
+    safety: float
+    tolerance: float
+    hexatic: float
+    interaction: float
+
+    @classmethod
+    def resolve(
+        cls,
+        d_u: float,
+        sensing_radius: float | None,
+        tolerance: float,
+        link_distance: float | None,
+        safety_distance: float | None,
+        interaction_range: float | None,
+    ) -> _SummaryRadii:
+        """``summary``'s arguments, with its defaults (checked in this order)."""
+        du = _positive(d_u, "d_u")
+        sb = 3.5 * du if sensing_radius is None else sensing_radius
+        link = _positive(
+            _default_link_distance(du) if link_distance is None else link_distance,
+            "link_distance",
+        )
+        safety = _positive(
+            0.5 * du if safety_distance is None else safety_distance, "safety_distance"
+        )
+        tol = _tolerance(tolerance)
+        hexatic_r = _hexatic_radius(du, 1.2)
+        interaction = _interaction_range(du, interaction_range)
+        return cls(du, sb, link, safety, tol, hexatic_r, interaction)
+
+    @property
+    def widest(self) -> float:
+        """The largest radius a pair metric of ``summary`` tests."""
+        return max(
+            (1 + self.tolerance) * self.d_u, self.link, self.safety, self.hexatic, self.interaction
+        )
+
+
+def _neighbour_summary(pos: FloatArray, pairs: Pairs, radii: _SummaryRadii) -> dict[str, Any]:
+    """``summary``'s neighbours at d_u and ψ6 measures (``n_robots`` to ``psi6_global``)."""
+    n = len(pos)
+    counts = _counts_at_du(n, pairs, radii.d_u, radii.tolerance)
+    hexatic = _nanmean(_hexatic_from_pairs(pos, pairs, radii.hexatic))
     psi6_nearest = _psi6_six_nearest(pos)
-    progress = math.nan
-    if start_positions is not None and goal_dir is not None:
-        progress = goal_progress(pos, start_positions, goal_dir)
-    arrived = math.nan
-    if goal_dir is not None and goal_offset is not None:
-        arrived = arrival_fraction(pos, goal_dir, goal_offset)
     return {
         "n_robots": n,
         "neighbors_at_du": counts.tolist(),
@@ -1349,16 +1389,46 @@ def summary(
         "psi6_local": hexatic,
         "psi6_six_nearest": psi6_mean_modulus(psi6_nearest),
         "psi6_global": psi6_global_modulus(psi6_nearest),
-        "distance_matrix_error": distance_matrix_error(pos, sb, du),
-        "link_length_error": _link_error(links, du),
+    }
+
+
+def _goal_summary(
+    pos: FloatArray,
+    start_positions: ArrayLike | None,
+    goal_dir: ArrayLike | None,
+    goal_offset: float | None,
+) -> tuple[float, float]:
+    """``summary``'s goal progress and arrival fraction, each NaN without its inputs."""
+    progress = math.nan
+    if start_positions is not None and goal_dir is not None:
+        progress = goal_progress(pos, start_positions, goal_dir)
+    arrived = math.nan
+    if goal_dir is not None and goal_offset is not None:
+        arrived = arrival_fraction(pos, goal_dir, goal_offset)
+    return progress, arrived
+
+
+def _lattice_summary(pos: FloatArray, pairs: Pairs, radii: _SummaryRadii) -> dict[str, Any]:
+    """``summary``'s lattice and swarm measures (``distance_matrix_error`` to
+    ``close_pairs``)."""
+    links = _subset(pairs, radii.link)
+    n_swarms, labels = _labels(len(pos), links)
+    return {
+        "distance_matrix_error": distance_matrix_error(pos, radii.sensing_radius, radii.d_u),
+        "link_length_error": _link_error(links, radii.d_u),
         "n_components": n_swarms,
         "largest_swarm_aspect_ratio": _largest_aspect_ratio(pos, n_swarms, labels),
         "min_pair_distance": min_pair_distance(pos),
-        "close_pairs": _close_from_pairs(_subset(pairs, safety), safety),
-        "min_obstacle_clearance": obstacle_clearance(pos, polygons),
-        "goal_progress": progress,
-        "arrival_fraction": arrived,
-        "deviation_energy": _deviation_from_pairs(proximity, du),
-        "relative_connectivity": _connectivity(n, proximity),
+        "close_pairs": _close_from_pairs(_subset(pairs, radii.safety), radii.safety),
+    }
+
+
+def _flock_summary(pos: FloatArray, pairs: Pairs, radii: _SummaryRadii) -> dict[str, Any]:
+    """``summary``'s measures of a flock (Olfati-Saber 2006): ``deviation_energy``,
+    ``relative_connectivity``, ``cohesion_radius``."""
+    proximity = _subset(pairs, radii.interaction)
+    return {
+        "deviation_energy": _deviation_from_pairs(proximity, radii.d_u),
+        "relative_connectivity": _connectivity(len(pos), proximity),
         "cohesion_radius": cohesion_radius(pos),
     }
