@@ -273,6 +273,28 @@ class ObstacleField:
         counts = [len(o.vertices) for o in self._obstacles]
         self._n_edges: IntArray = np.asarray(counts, dtype=np.intp)
         self._edge_start: IntArray = np.cumsum(self._n_edges) - self._n_edges
+        self._init_base()
+        self._init_edges()
+        self._init_vertices()
+        self._init_edge_table()
+        # Current endpoints and boxes (static ones never change after this).
+        self._a: FloatArray = self._base_a.copy()
+        self._b: FloatArray = self._base_b.copy()
+        self._lo: FloatArray = self._base_lo.copy()
+        self._hi: FloatArray = self._base_hi.copy()
+        # Boxes derived from the current positions, computed on first use and dropped by
+        # update() when obstacles move: obstacle boxes grown by a pad, per pad (see
+        # _grown_boxes), and cut_motion's edge boxes (see _edge_boxes).
+        self._grown: dict[float, tuple[FloatArray, FloatArray]] = {}
+        self._edge_box: tuple[FloatArray, FloatArray] | None = None
+        # lidar's ray-edge denominators for the last shared ray directions (_ray_denominators).
+        self._ray_key: tuple[tuple[int, ...], bytes] | None = None
+        self._ray_denom: FloatArray = np.zeros((0, 0))
+        self._moving: tuple[int, ...] = tuple(k for k, o in enumerate(self._obstacles) if o.moving)
+        self.update(0)
+
+    def _init_base(self) -> None:
+        """The edges' endpoints and the obstacles' bounding boxes at offset 0."""
         if self._obstacles:
             base_a = np.concatenate([o.vertices for o in self._obstacles])
             base_b = np.concatenate([np.roll(o.vertices, -1, axis=0) for o in self._obstacles])
@@ -285,27 +307,14 @@ class ObstacleField:
         self._base_b: FloatArray = base_b
         self._base_lo: FloatArray = base_lo
         self._base_hi: FloatArray = base_hi
-        # Translation-invariant per-edge data, computed once.
-        self._e: FloatArray = base_b - base_a
+
+    def _init_edges(self) -> None:
+        """Translation-invariant per-edge data, computed once."""
+        self._e: FloatArray = self._base_b - self._base_a
         self._elen2: FloatArray = np.einsum("ij,ij->i", self._e, self._e)
         self._normal: FloatArray = (
             np.column_stack((self._e[:, 1], -self._e[:, 0])) / np.sqrt(self._elen2)[:, None]
         )
-        # Per vertex (the start of edge k, where edge prev(k) ends): is it reflex, and its
-        # miter offset (n_prev + n_k) / (1 + n_prev . n_k), a point at distance 1 from both
-        # edge lines on the outside (used by push_out).
-        index = np.arange(len(base_a), dtype=np.intp)
-        owner_start = np.repeat(self._edge_start, self._n_edges)
-        owner_count = np.repeat(self._n_edges, self._n_edges)
-        self._next_edge: IntArray = owner_start + (index - owner_start + 1) % owner_count
-        prev_edge = owner_start + (index - owner_start - 1) % owner_count
-        e_prev = self._e[prev_edge]
-        self._reflex: BoolArray = (e_prev[:, 0] * self._e[:, 1] - e_prev[:, 1] * self._e[:, 0]) < 0
-        n_sum = self._normal[prev_edge] + self._normal
-        n_dot = np.einsum("ij,ij->i", self._normal[prev_edge], self._normal)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            # 1 + n.n > 0 at every reflex vertex (the turn is less than 180°).
-            self._miter: FloatArray = n_sum / (1.0 + n_dot)[:, None]
         # The per-call kernels below gather single coordinates per (robot, edge) pair: 1-D
         # contiguous copies gather faster than columns of the (E, 2) arrays, and the values
         # (hence every result) are the same.
@@ -318,32 +327,36 @@ class ObstacleField:
         self._owner: IntArray = np.repeat(
             np.arange(len(self._obstacles), dtype=np.intp), self._n_edges
         )
-        # Edges of each obstacle as a (P, max edges) table padded with -1, for _expand; not
-        # built if padding would more than double it (one large polygon among small ones).
+
+    def _init_vertices(self) -> None:
+        """Per vertex (the start of edge k, where edge prev(k) ends): the next edge, whether
+        the vertex is reflex, and its miter offset (n_prev + n_k) / (1 + n_prev . n_k), a
+        point at distance 1 from both edge lines on the outside (used by push_out)."""
+        index = np.arange(len(self._base_a), dtype=np.intp)
+        owner_start = np.repeat(self._edge_start, self._n_edges)
+        owner_count = np.repeat(self._n_edges, self._n_edges)
+        self._next_edge: IntArray = owner_start + (index - owner_start + 1) % owner_count
+        prev_edge = owner_start + (index - owner_start - 1) % owner_count
+        e_prev = self._e[prev_edge]
+        self._reflex: BoolArray = (e_prev[:, 0] * self._e[:, 1] - e_prev[:, 1] * self._e[:, 0]) < 0
+        n_sum = self._normal[prev_edge] + self._normal
+        n_dot = np.einsum("ij,ij->i", self._normal[prev_edge], self._normal)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            # 1 + n.n > 0 at every reflex vertex (the turn is less than 180°).
+            self._miter: FloatArray = n_sum / (1.0 + n_dot)[:, None]
+
+    def _init_edge_table(self) -> None:
+        """Edges of each obstacle as a (P, max edges) table padded with -1, for _expand; not
+        built if padding would more than double it (one large polygon among small ones)."""
         longest = int(self._n_edges.max()) if self._obstacles else 0
         self._edge_table: IntArray | None = None
         self._edge_table_valid: BoolArray = np.zeros((0, 0), dtype=bool)
-        if self._obstacles and len(self._obstacles) * longest <= 2 * len(base_a):
+        if self._obstacles and len(self._obstacles) * longest <= 2 * len(self._base_a):
             column = np.arange(longest, dtype=np.intp)
             self._edge_table_valid = column < self._n_edges[:, None]
             self._edge_table = np.where(
                 self._edge_table_valid, self._edge_start[:, None] + column, -1
             )
-        # Current endpoints and boxes (static ones never change after this).
-        self._a: FloatArray = base_a.copy()
-        self._b: FloatArray = base_b.copy()
-        self._lo: FloatArray = base_lo.copy()
-        self._hi: FloatArray = base_hi.copy()
-        # Boxes derived from the current positions, computed on first use and dropped by
-        # update() when obstacles move: obstacle boxes grown by a pad, per pad (see
-        # _grown_boxes), and cut_motion's edge boxes (see _edge_boxes).
-        self._grown: dict[float, tuple[FloatArray, FloatArray]] = {}
-        self._edge_box: tuple[FloatArray, FloatArray] | None = None
-        # lidar's ray-edge denominators for the last shared ray directions (_ray_denominators).
-        self._ray_key: tuple[tuple[int, ...], bytes] | None = None
-        self._ray_denom: FloatArray = np.zeros((0, 0))
-        self._moving: tuple[int, ...] = tuple(k for k, o in enumerate(self._obstacles) if o.moving)
-        self.update(0)
 
     # ---- state -----------------------------------------------------------------------------
     @property
