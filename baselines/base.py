@@ -85,3 +85,7 @@ class BatchPolicy:
             self.no_agents()
             return {}
         return dict(zip(keys, self.act(batch)))
+
+
+class PolicyError(ValueError):
+    """A policy broke the API (raised, or returned actions the env rejects); names it."""

@@ -15,8 +15,8 @@ The folder follows the rule of every ``swarm-env`` command (``swarm_env.clitools
 ``runs/run-POLICY-SCENARIO-nN-seedS`` for another policy) if it is absent or empty, else the
 next free ``_2``, ``_3`` ... beside it, unless ``--overwrite``.
 
-The command itself is ``training.run``: a policy spec may name a learned model, and only the
-training layer knows how to load one. So the turn of a spec into a policy is passed in
+The command itself is ``training.commands.run``: a policy spec may name a learned model, and
+only the training layer knows how to load one. So the turn of a spec into a policy is passed in
 (``PolicyResolver``) and this module, like all of ``baselines``, never imports ``training``.
 """
 

@@ -25,7 +25,7 @@ from benchmarl.algorithms import IppoConfig, MappoConfig
 from benchmarl.experiment import Callback, Experiment, ExperimentConfig
 from benchmarl.models import MlpConfig
 
-from training.benchmarl import FlockingTask, FlockingTaskConfig
+from training.torchrl.benchmarl import FlockingTask, FlockingTaskConfig
 
 
 def build_experiment(

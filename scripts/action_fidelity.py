@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(1)
     from baselines import LeeChongPolicy
     from swarm_env import flocking_v0
-    from training.policy_specs import policy_from_spec
+    from training.evaluation.specs import policy_from_spec
 
     env = flocking_v0.parallel_env(
         scenario=args.scenario, n_robots=args.n_robots, max_cycles=args.steps

@@ -17,8 +17,8 @@ import math
 import sys
 from pathlib import Path
 
-from training.callbacks import PAPER_KEYS
-from training.report import read_learning_curves, save_figure
+from training.evaluation.report import read_learning_curves, save_figure
+from training.sb3.callbacks import PAPER_KEYS
 
 DEFAULT_TAGS = (
     "rollout/ep_rew_mean",

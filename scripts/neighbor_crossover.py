@@ -5,7 +5,7 @@ positions, at robot counts around the crossover: dense NumPy (forced by raising
 ``DENSE_MAX``) and ``scipy.spatial.cKDTree`` (forced by lowering it). Robots are uniform in
 a square sized to about one robot per 1.44 d_u², a lattice-like density. Checks that both
 ways give the same neighbours. Median of 5 repeats of ~0.2 s after a warm-up
-(``training.bench.timed``); the machine is noisy, read the ratio.
+(``training.bench.timing.timed``); the machine is noisy, read the ratio.
 
     python scripts/neighbor_crossover.py [--n 16 24 32 40 48 56 64 100]
 """
@@ -17,7 +17,7 @@ import argparse
 import numpy as np
 
 from swarm_env import sensing
-from training.bench import timed
+from training.bench.timing import timed
 
 
 def main() -> None:

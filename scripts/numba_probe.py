@@ -23,7 +23,7 @@ Inputs: ``flocking_v0.parallel_env(n_robots=N, scenario="fig7")`` run for 100 st
 ``LeeChongPolicy``, for N = 10, 40, 100, 1000. The numba results must equal the package's
 (index and detected/other exactly, distances allclose) or the script stops with exit 1.
 
-Timing: ``training.bench.timed``, a warm-up (JIT compilation done before, and reported
+Timing: ``training.bench.timing.timed``, a warm-up (JIT compilation done before, and reported
 apart), then the median of 5 repeats of about 0.3 s. The machine is shared and noisy: read
 the ratios, not the absolute figures.
 
@@ -58,7 +58,7 @@ from baselines import LeeChongPolicy
 from baselines.lee_chong import detects_other_swarm
 from swarm_env import flocking_v0
 from swarm_env.sensing import DENSE_MAX, nearest_neighbors
-from training.bench import timed
+from training.bench.timing import timed
 
 SIZES = (10, 40, 100, 1000)
 STEPS = 100

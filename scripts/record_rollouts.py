@@ -15,7 +15,7 @@ nothing else: run both sides with ``--without-metric min_obstacle_clearance``, s
 every line must still be equal. An unknown NAME is refused (exit 2) before any case runs.
 
 Only the public API is used (``flocking_v0.parallel_env``, ``baselines.LeeChongPolicy``,
-``training.vec_env.FlockingVecEnv``, ``env.unwrapped.metrics()``), so the script runs
+``training.sb3.vec_env.FlockingVecEnv``, ``env.unwrapped.metrics()``), so the script runs
 unchanged on both sides of a restructuring. Takes about a minute.
 """
 
@@ -106,7 +106,7 @@ def parallel_case(
 
 
 def vec_case(n_worlds: int, n: int, steps: int, seed: int) -> str:
-    from training.vec_env import FlockingVecEnv
+    from training.sb3.vec_env import FlockingVecEnv
 
     venv = FlockingVecEnv(n_worlds=n_worlds, seed=seed, n_robots=n, max_cycles=40)
     h = hashlib.sha256()

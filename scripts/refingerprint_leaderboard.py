@@ -29,30 +29,30 @@ import json
 import sys
 from pathlib import Path
 
+from training.evaluation.specs import (
+    algorithm_name,
+    digest_files,
+    read_run_config,
+    residual_config,
+    resolve_model_path,
+)
 from training.leaderboard import (
     EPISODES_FILE,
-    _digest_files,
-    _line_of,
     load_plan,
     read_episodes,
     spec_fingerprint,
     stale_episodes,
 )
-from training.policy_specs import (
-    algorithm_name,
-    read_run_config,
-    residual_config,
-    resolve_model_path,
-)
+from training.leaderboard.episodes import line_of
 
 
 def legacy_fingerprint(spec: str) -> str:
     """The fingerprint before issue 23: the model zip and a config beside it, no other."""
     model = resolve_model_path(spec)
     digest = hashlib.sha256()
-    _digest_files(digest, [("model", model)])
+    digest_files(digest, [("model", model)])
     beside = [model.parent / n for n in ("config.toml", "config.json")]
-    _digest_files(digest, [(c.name, c) for c in beside if c.is_file()])
+    digest_files(digest, [(c.name, c) for c in beside if c.is_file()])
     return "sha256:" + digest.hexdigest()
 
 
@@ -99,7 +99,7 @@ def main() -> int:
         row = json.loads(line)
         if row["key"] in stale:
             row["fingerprint"] = now[row["spec"]]
-            line = _line_of(row)
+            line = line_of(row)
         out.append(line)
     tmp = path.with_suffix(".tmp")
     tmp.write_bytes(b"".join(out))

@@ -18,7 +18,7 @@ import numpy as np
 
 from swarm_env import flocking_v0
 from swarm_env.metrics import swarm_labels
-from training.policy_specs import policy_from_spec
+from training.evaluation.specs import policy_from_spec
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,7 +11,7 @@ import time
 
 from stable_baselines3 import PPO
 
-from training.vec_env import FlockingVecEnv
+from training.sb3.vec_env import FlockingVecEnv
 
 threads = None if sys.argv[1] == "none" else "auto"
 steps = int(sys.argv[2]) if len(sys.argv) > 2 else 40_960

@@ -21,14 +21,17 @@ from swarm_env.checks import did_you_mean
 from swarm_env.clitools import CommandError
 
 COMMANDS: dict[str, tuple[str, str]] = {
-    "run": ("training.run", "film and score one policy (default: the rules) on one scenario"),
+    "run": (
+        "training.commands.run",
+        "film and score one policy (default: the rules) on one scenario",
+    ),
     "reproduce": ("baselines.reproduce", "rerun the paper's experiments (§5)"),
     "sweep": ("baselines.sweep", "run the rule controller over a grid of its choices"),
-    "bench": ("training.bench", "measure speed; --peers times VMAS and MPE2 too"),
-    "train": ("training.train", "train PPO with Stable-Baselines3"),
-    "evaluate": ("training.evaluate", "score policies on the paper's metrics"),
+    "bench": ("training.commands.bench", "measure speed; --peers times VMAS and MPE2 too"),
+    "train": ("training.commands.train", "train PPO with Stable-Baselines3"),
+    "evaluate": ("training.commands.evaluate", "score policies on the paper's metrics"),
     "leaderboard": (
-        "training.leaderboard",
+        "training.commands.leaderboard",
         "every controller, scenario, noise level: docs/leaderboard.md",
     ),
 }

@@ -6,6 +6,7 @@ measurements as documented.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import statistics
 import subprocess
@@ -16,7 +17,9 @@ from typing import Any
 import pytest
 
 from swarm_env import cli
-from training import bench, bench_report
+from training.bench import measure, timing
+from training.bench import report as bench_report
+from training.commands import bench
 
 
 def ppo_row(kind: str, wall: float, rollout: float, timesteps: int = 20480) -> dict:
@@ -114,7 +117,7 @@ def test_vecenv_ratio_pairs_the_two_routes_by_world_count() -> None:
 
 def test_unknown_vecenv_route_is_an_error() -> None:
     with pytest.raises(ValueError, match="route"):
-        bench.bench_vecenv(1, 5, target_s=0.01, repeats=1, route="gym")
+        measure.bench_vecenv(1, 5, target_s=0.01, repeats=1, route="gym")
 
 
 def test_a_tiny_run_times_both_vecenv_routes(tmp_path) -> None:
@@ -155,17 +158,17 @@ def test_step_wait_timer_counts_the_steps_sb3_makes(route: str) -> None:
     import numpy as np
 
     if route == "native":
-        from training.vec_env import FlockingVecEnv
+        from training.sb3.vec_env import FlockingVecEnv
 
         venv = FlockingVecEnv(n_worlds=1, seed=0, n_robots=4, scenario="open", max_cycles=5)
     else:
-        from training.supersuit_route import make_supersuit_vec_env
+        from training.sb3.supersuit_route import make_supersuit_vec_env
 
         venv = make_supersuit_vec_env(1, n_robots=4, scenario="open", max_cycles=5)
     calls = []
     inner = venv.step_wait
     venv.step_wait = lambda: calls.append(1) or inner()
-    total = bench.time_step_wait(venv)
+    total = timing.time_step_wait(venv)
     venv.reset()
     done_at = []
     for t in range(1, 8):  # across the auto-reset after step 5
@@ -179,7 +182,7 @@ def test_step_wait_timer_counts_the_steps_sb3_makes(route: str) -> None:
 
 
 def test_split_parts_and_the_rest_add_up_to_the_step() -> None:
-    row = bench.bench_split(6, "fig7", target_s=0.02, repeats=1)
+    row = measure.bench_split(6, "fig7", target_s=0.02, repeats=1)
     parts = ("sensing_ms", "dynamics_ms", "reward_ms", "adapter_ms")
     assert all(row[k] > 0 for k in (*parts, "metrics_ms", "step_ms"))
     assert row["other_ms"] == pytest.approx(row["step_ms"] - sum(row[k] for k in parts), abs=2e-4)
@@ -348,7 +351,7 @@ def test_peers_run_in_an_interpreter_without_this_project(tmp_path: Path) -> Non
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
     python = str(venv / "bin" / "python")
     spec = {"kind": "peer", "peer": "mpe2_simple_spread", "n": 2, "repeats": 1, "target_s": 0.01}
-    row = bench.in_subprocess(spec, python)
+    row = measure.in_subprocess(spec, python)
     assert "error" not in row, row.get("error")
     assert row["skipped"] == "No module named 'mpe2'"
 
@@ -393,9 +396,9 @@ def test_a_missing_adapter_extra_is_one_line_before_any_measurement(
     no_runs: None,
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    real = bench.importlib.util.find_spec
+    real = importlib.util.find_spec
     monkeypatch.setattr(
-        bench.importlib.util, "find_spec", lambda name: None if name == "ray" else real(name)
+        importlib.util, "find_spec", lambda name: None if name == "ray" else real(name)
     )
     out = tmp_path / "b"
     assert run_cli([*ADAPTERS_TINY, "--adapters", "rllib", "--out", str(out)]) == 2

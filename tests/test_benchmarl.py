@@ -1,4 +1,4 @@
-"""training.benchmarl: the BenchMARL task over FlockingTorchRLEnv, and the fig7 example."""
+"""training.torchrl.benchmarl: the BenchMARL task over FlockingTorchRLEnv, and the fig7 example."""
 
 from __future__ import annotations
 
@@ -17,8 +17,8 @@ import torch
 from benchmarl.experiment import Callback
 from tensordict import TensorDictBase
 
-from training.benchmarl import FlockingTask, FlockingTaskClass, FlockingTaskConfig
-from training.torchrl import GROUP, FlockingTorchRLEnv
+from training.torchrl.benchmarl import FlockingTask, FlockingTaskClass, FlockingTaskConfig
+from training.torchrl.env import GROUP, FlockingTorchRLEnv
 
 ROOT = Path(__file__).resolve().parents[1]
 

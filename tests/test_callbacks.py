@@ -23,8 +23,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 from swarm_env import flocking_v0
 from swarm_env.obstacles import Obstacle
 from swarm_env.scenarios import Scenario
-from training.callbacks import PAPER_KEYS, PAPER_METRICS, PaperMetricsCallback
-from training.vec_env import FlockingVecEnv
+from training.sb3.callbacks import PAPER_KEYS, PAPER_METRICS, PaperMetricsCallback
+from training.sb3.vec_env import FlockingVecEnv
 
 MAX_CYCLES = 5
 WALL = Obstacle(np.array([[-10.0, 5.0], [10.0, 5.0], [10.0, 6.0], [-10.0, 6.0]]))

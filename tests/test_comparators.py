@@ -13,7 +13,7 @@ from baselines import GoToGoalPolicy, OlfatiSaberPolicy, ReynoldsPolicy
 from baselines.comparators import bump, phi, sigma_norm
 from swarm_env import flocking_v0, metrics
 from swarm_env.params import FlockingParams
-from training.policy_specs import BUILTIN_POLICIES, policy_from_spec, policy_name
+from training.evaluation.specs import BUILTIN_POLICIES, policy_from_spec, policy_name
 
 PARAMS = FlockingParams(scenario="open")
 K, L, SB = PARAMS.n_neighbors, PARAMS.n_lidar_rays, PARAMS.sensing_radius
@@ -360,7 +360,7 @@ def test_rotating_the_robot_frame_rotates_the_action(cls: type) -> None:
 
 @pytest.mark.parametrize("spec", ["olfati-saber", "reynolds", "goal", "olfati-saber:c1_gamma=2"])
 def test_evaluate_command_runs_them(spec: str, tmp_path: pytest.TempPathFactory) -> None:
-    from training import evaluate as ev
+    from training.commands import evaluate as ev
 
     argv = ["--policies", spec, "--scenarios", "fig9", "--n-robots", "6", "--max-cycles", "5"]
     argv += ["--seeds", "0", "--resamples", "50", "--no-plots", "--no-progress"]

@@ -20,7 +20,7 @@ from swarm_env import flocking_v0
 from swarm_env.env import FlockingEnv
 from swarm_env.params import COORDINATE_LIMIT_DU as POSITION_LIMIT
 from swarm_env.world import StepResult
-from training.vec_env import FlockingVecEnv
+from training.sb3.vec_env import FlockingVecEnv
 
 N = 3
 KWARGS: dict[str, Any] = {"n_robots": N, "scenario": "fig9", "max_cycles": 50}  # fig9 moves

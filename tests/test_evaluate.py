@@ -16,7 +16,7 @@ import pytest
 from shared import run_evaluate as run_cli
 
 from swarm_env.episode import EpisodeRecord
-from training import evaluate as ev
+from training.commands import evaluate as ev
 
 # Small and short, so that the many episodes of these tests stay quick.
 SMALL = {"n_robots": 8, "max_cycles": 20}
@@ -408,7 +408,7 @@ def test_an_interrupted_run_folder_names_its_checkpoint_and_resume_command(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], no_episodes: None
 ):
     # A run folder as swarm-env train leaves it after Ctrl-C: no model.zip, and a
-    # status.json (the keys training.run_folder.RunRecord writes) naming the checkpoint.
+    # status.json (the keys training.runs.folder.RunRecord writes) naming the checkpoint.
     run = tmp_path / "runs" / "fig7_n4_s0"
     (run / "checkpoints").mkdir(parents=True)
     (run / "config.toml").write_text('[env]\nscenario = "fig7"\nn_robots = 4\n')
@@ -445,7 +445,15 @@ def test_module_entry_point_prints_one_line(tmp_path: Path):
     a_file = tmp_path / "taken"
     a_file.write_text("")
     done = subprocess.run(
-        [sys.executable, "-m", "training.evaluate", "--policies", "zero", "--out", str(a_file)],
+        [
+            sys.executable,
+            "-m",
+            "training.commands.evaluate",
+            "--policies",
+            "zero",
+            "--out",
+            str(a_file),
+        ],
         capture_output=True,
         text=True,
         check=False,
@@ -461,7 +469,7 @@ def test_a_saved_sb3_model_is_evaluated_from_its_zip(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ):
     pytest.importorskip("stable_baselines3")
-    vec_env = pytest.importorskip("training.vec_env")
+    vec_env = pytest.importorskip("training.sb3.vec_env")
     from stable_baselines3 import PPO
 
     env_kwargs = {"scenario": "open", "n_robots": 4, "max_cycles": 16}
@@ -472,7 +480,7 @@ def test_a_saved_sb3_model_is_evaluated_from_its_zip(
     run.mkdir()
     model.save(run / "model.zip")
     venv.close()
-    # The training config beside the model, as training/train.py writes it (env table only).
+    # The training config beside the model, as swarm-env train writes it (env table only).
     (run / "config.toml").write_text('[env]\nscenario = "open"\nn_robots = 4\nframe = "goal"\n')
 
     spec = f"model:{run / 'model.zip'}"
@@ -542,7 +550,7 @@ def test_n_neighbors_all_reaches_the_env_and_a_typo_is_refused(
 
 def test_evaluate_records_its_command_and_commit(tmp_path: Path) -> None:
     """The output folder says what wrote it, as the leaderboard's page does."""
-    from training.report import source_commit
+    from training.evaluation.report import source_commit
 
     out = tmp_path / "eval"
     argv = ["--scenarios", "open", "--seeds", "0", "--n-robots", "4", "--max-cycles", "4"]

@@ -14,8 +14,8 @@ import pytest
 from shared import run_evaluate as run_cli
 
 from swarm_env.clitools import CommandError
-from training import evaluate as ev
-from training import report
+from training.commands import evaluate as ev
+from training.evaluation import report
 
 SMALL = {"n_robots": 6, "max_cycles": 12}
 FAST_CI = 300
@@ -178,7 +178,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     pytest.importorskip("stable_baselines3")
     from stable_baselines3 import PPO
 
-    from training.vec_env import FlockingVecEnv
+    from training.sb3.vec_env import FlockingVecEnv
 
     base = tmp_path_factory.mktemp("runs")
     venv = FlockingVecEnv(n_worlds=1, seed=0, scenario="open", n_robots=4, max_cycles=16)

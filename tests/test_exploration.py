@@ -12,11 +12,11 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.distributions import DiagGaussianDistribution
 
 from swarm_env.clitools import CommandError
-from training.checkpoints import init_weights
-from training.config import ConfigError, load_config
-from training.exploration import SharedNoiseGaussian, install_shared_exploration
-from training.train import main
-from training.trainer import make_model, make_training_env
+from training.commands.train import main
+from training.runs.config import ConfigError, load_config
+from training.sb3.checkpoints import init_weights
+from training.sb3.exploration import SharedNoiseGaussian, install_shared_exploration
+from training.sb3.trainer import make_model, make_training_env
 
 
 def noise(share: float, worlds: int, group: int, rows: int | None = None) -> np.ndarray:

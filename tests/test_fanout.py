@@ -27,7 +27,7 @@ from swarm_env import flocking_v0
 from swarm_env.cli import main as cli_main
 from swarm_env.episode import to_jsonable
 from tests.shared import run_evaluate
-from training import harness as H
+from training.evaluation import harness as H
 
 # ---- fan_out ----------------------------------------------------------------------------------
 
@@ -173,7 +173,7 @@ def test_the_commands_refuse_bad_combinations_in_one_line(
 def test_importing_the_packages_does_not_import_ray() -> None:
     code = (
         "import sys, baselines, training, baselines.fanout, baselines.sweep, "
-        "training.evaluate, training.harness; "
+        "training.commands.evaluate, training.evaluation.harness; "
         "print(sorted(m for m in ('ray', 'torch') if m in sys.modules))"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
@@ -259,7 +259,7 @@ def models(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     pytest.importorskip("stable_baselines3")
     from stable_baselines3 import PPO
 
-    from training.vec_env import FlockingVecEnv
+    from training.sb3.vec_env import FlockingVecEnv
 
     out = []
     for seed in (0, 1):

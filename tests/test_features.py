@@ -9,9 +9,9 @@ from gymnasium import spaces
 from stable_baselines3 import PPO
 
 from swarm_env import flocking_v0
-from training.config import ConfigError, load_config
-from training.features import NeighborAttentionExtractor, pad_observations
-from training.trainer import make_model, make_training_env
+from training.runs.config import ConfigError, load_config
+from training.sb3.features import NeighborAttentionExtractor, pad_observations
+from training.sb3.trainer import make_model, make_training_env
 
 K, L = 6, 8
 SIZE = 2 + 3 * K + L
@@ -169,7 +169,7 @@ def test_the_same_model_runs_at_any_number_of_robots(n_robots: int) -> None:
 
 
 def test_a_model_runs_in_an_env_with_fewer_neighbour_slots() -> None:
-    from training.policy_specs import PolicyError, SB3Policy
+    from training.evaluation.specs import PolicyError, SB3Policy
 
     model = tiny_attention_model("env.n_neighbors=8")
     env = flocking_v0.parallel_env(scenario="open", n_robots=30, n_neighbors=4)

@@ -385,7 +385,7 @@ def test_render_spec_refuses_a_bad_goal_point() -> None:
 # ---- the adapters over the world -------------------------------------------------------------
 def test_vec_env_steps_a_goal_point_world() -> None:
     pytest.importorskip("stable_baselines3")
-    from training.vec_env import FlockingVecEnv
+    from training.sb3.vec_env import FlockingVecEnv
 
     vec = FlockingVecEnv(n_worlds=2, seed=0, n_robots=10, scenario=point_scenario())
     obs = vec.reset()

@@ -16,7 +16,7 @@ from swarm_env import metrics as M
 from swarm_env.episode import run_episode
 from swarm_env.params import MEMORY_LIMIT_ENV, FlockingParams, memory_limit
 from swarm_env.world import FlockingWorld
-from training.vec_env import FlockingVecEnv
+from training.sb3.vec_env import FlockingVecEnv
 
 SQRT3 = math.sqrt(3.0)
 

@@ -27,7 +27,7 @@ import pytest
 
 from baselines import fanout as F
 from tests.shared import run_evaluate
-from training import harness as H
+from training.evaluation import harness as H
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.skipif(
@@ -438,7 +438,7 @@ def model_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     pytest.importorskip("stable_baselines3")
     from stable_baselines3 import PPO
 
-    from training.vec_env import FlockingVecEnv
+    from training.sb3.vec_env import FlockingVecEnv
 
     run = tmp_path_factory.mktemp("model") / "run"
     run.mkdir()
@@ -497,7 +497,7 @@ def test_evaluate_jobs_2_refuses_a_model_changed_after_the_check(
     workers refuse it, and nothing is written."""
     run = tmp_path / "run"
     shutil.copytree(model_run, run)
-    from training import evaluate as ev
+    from training.commands import evaluate as ev
 
     checked = ev.check_inputs
 

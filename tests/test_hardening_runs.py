@@ -32,7 +32,7 @@ if what == "output_dir":
     from swarm_env.clitools import output_dir
     chosen = output_dir(out)
 else:
-    from training.run_folder import choose_run_dir
+    from training.runs.folder import choose_run_dir
     chosen, _ = choose_run_dir(out, overwrite=False)
 time.sleep(0.5)  # the command's work, before it writes its first file
 chosen.mkdir(parents=True, exist_ok=True)
@@ -151,14 +151,14 @@ def test_the_same_process_may_choose_its_own_unused_folder_again(tmp_path: Path)
 def test_seeds_in_parallel_children_write_the_folders_their_parent_chose(
     tmp_path: Path,
 ) -> None:
-    from training import train as train_cli
+    from training.commands import train as train_cli
 
     args = train_cli.build_parser().parse_args(
         ["--seeds", "0", "1", "--jobs", "2", "--output-dir", str(tmp_path), "--n-robots", "4"]
     )
     runs = train_cli.plan_seeds(args)  # this process claims both folders
     code = (
-        "import sys; from pathlib import Path; from training.run_folder import choose_run_dir; "
+        "import sys; from pathlib import Path; from training.runs.folder import choose_run_dir; "
         "print(choose_run_dir(Path(sys.argv[1]), False)[0])"
     )
     for r in runs:
@@ -189,7 +189,7 @@ def test_seeds_in_parallel_children_write_the_folders_their_parent_chose(
     ],
 )
 def test_a_policy_spec_refuses_a_key_given_twice(spec: str) -> None:
-    from training.policy_specs import policy_from_spec
+    from training.evaluation.specs import policy_from_spec
 
     key = spec.split(":")[1].split("=")[0]
     with pytest.raises(ValueError, match=f"{key.strip()!r} given twice"):
@@ -197,7 +197,7 @@ def test_a_policy_spec_refuses_a_key_given_twice(spec: str) -> None:
 
 
 def test_a_policy_spec_with_distinct_keys_still_works() -> None:
-    from training.policy_specs import policy_from_spec
+    from training.evaluation.specs import policy_from_spec
 
     assert callable(policy_from_spec("olfati-saber:kappa=1.3,c1_gamma=2"))
 
@@ -206,7 +206,7 @@ def test_a_policy_spec_with_distinct_keys_still_works() -> None:
 @pytest.fixture(scope="module")
 def residual_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A residual run of 512 timesteps with checkpoints at 256 and 512."""
-    from training.train import main
+    from training.commands.train import main
 
     out = tmp_path_factory.mktemp("hardening")
     code = main(
@@ -241,8 +241,8 @@ def run_copy(residual_run: Path, tmp_path: Path) -> Path:
 # ---- class 2: a checkpoint acts with its run's config, or is refused -------------------------
 def test_a_residual_checkpoint_acts_as_the_rules_plus_its_correction(residual_run: Path) -> None:
     from swarm_env import flocking_v0
-    from training.policy_specs import policy_from_spec
-    from training.residual import ResidualPolicy
+    from training.evaluation.specs import policy_from_spec
+    from training.sb3.residual import ResidualPolicy
 
     for spec in (
         f"model:{residual_run / 'checkpoints' / 'model_256_steps.zip'}",
@@ -259,7 +259,7 @@ def test_a_residual_checkpoint_acts_as_the_rules_plus_its_correction(residual_ru
 def test_a_checkpoint_without_its_run_config_is_refused(
     residual_run: Path, tmp_path: Path, where: str
 ) -> None:
-    from training.policy_specs import policy_from_spec
+    from training.evaluation.specs import policy_from_spec
 
     ckpt = tmp_path / where
     ckpt.parent.mkdir(parents=True)
@@ -272,8 +272,8 @@ def test_a_checkpoint_with_its_config_copied_beside_it_works(
     residual_run: Path, tmp_path: Path
 ) -> None:
     from swarm_env import flocking_v0
-    from training.policy_specs import policy_from_spec
-    from training.residual import ResidualPolicy
+    from training.evaluation.specs import policy_from_spec
+    from training.sb3.residual import ResidualPolicy
 
     ckpt = tmp_path / "model_256_steps.zip"
     shutil.copy(residual_run / "checkpoints" / "model_256_steps.zip", ckpt)
@@ -284,7 +284,7 @@ def test_a_checkpoint_with_its_config_copied_beside_it_works(
 
 def test_the_config_files_of_a_checkpoint_are_its_runs(residual_run: Path) -> None:
     # What the leaderboard's fingerprint of a model digests beside the zip.
-    from training.policy_specs import run_config_files
+    from training.evaluation.specs import run_config_files
 
     ckpt = residual_run / "checkpoints" / "model_256_steps.zip"
     assert run_config_files(ckpt) == [residual_run / "config.toml"]
@@ -295,8 +295,8 @@ def test_the_interrupted_run_message_names_a_checkpoint_that_acts_as_the_run(
     run_copy: Path,
 ) -> None:
     from swarm_env import flocking_v0
-    from training.policy_specs import policy_from_spec
-    from training.residual import ResidualPolicy
+    from training.evaluation.specs import policy_from_spec
+    from training.sb3.residual import ResidualPolicy
 
     (run_copy / "model.zip").unlink()
     status = json.loads((run_copy / "status.json").read_text())
@@ -325,7 +325,7 @@ def _interrupted_at_512(run: Path) -> Path:
 
 def _plan(argv: list[str]) -> Any:
     """``swarm-env train``'s plan of ``argv`` (a resume): checked, nothing written."""
-    from training import train as train_cli
+    from training.commands import train as train_cli
 
     return train_cli.plan_resume(train_cli.build_parser().parse_args(argv))
 
@@ -343,8 +343,8 @@ EDIT_IDS = ["scenario", "n_robots", "seed", "residual.base", "ppo.learning_rate"
 def test_the_status_records_the_digest_of_the_config_the_run_started_with(
     residual_run: Path,
 ) -> None:
-    from training.config import load_config
-    from training.run_folder import config_digest
+    from training.runs.config import load_config
+    from training.runs.folder import config_digest
 
     status = json.loads((residual_run / "status.json").read_text())
     assert status["config_digest"] == config_digest(load_config(residual_run / "config.toml"))
@@ -385,7 +385,7 @@ def test_a_resume_still_takes_the_resumable_changes(run_copy: Path) -> None:
 def test_a_run_without_a_digest_resumes_with_a_warning(
     run_copy: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from training.run_folder import RunRecord, config_digest
+    from training.runs.folder import RunRecord, config_digest
 
     ckpt = _interrupted_at_512(run_copy)
     status = json.loads((run_copy / "status.json").read_text())
@@ -404,7 +404,7 @@ def test_a_run_without_a_digest_resumes_with_a_warning(
 def test_the_branch_the_refusal_names_trains_the_edited_config(run_copy: Path) -> None:
     import shlex
 
-    from training.train import main
+    from training.commands.train import main
 
     ckpt = run_copy / "checkpoints" / "model_256_steps.zip"
     text = (run_copy / "config.toml").read_text()
@@ -423,7 +423,7 @@ def test_a_finished_run_in_this_process_no_longer_holds_its_folder(residual_run:
     # Trained in this process (the fixture): once the run ended, another process may
     # --overwrite it (a live run's folder is refused: test_a_folder_claimed_by_a_live_...).
     code = (
-        "import sys; from pathlib import Path; from training.run_folder import choose_run_dir; "
+        "import sys; from pathlib import Path; from training.runs.folder import choose_run_dir; "
         "print(choose_run_dir(Path(sys.argv[1]), True))"
     )
     done = subprocess.run(

@@ -10,7 +10,7 @@ property that must hold for every one of them, through the public API only:
   terms and the state are finite; no robot is strictly inside an obstacle after any step;
 - the same seed and actions replay bit for bit, in a fresh env and in the same env;
 - the AEC env (``flocking_v0.env``) gives what the parallel env gives;
-- world 0 of ``training.vec_env.FlockingVecEnv`` replays the parallel env with the same
+- world 0 of ``training.sb3.vec_env.FlockingVecEnv`` replays the parallel env with the same
   seed, automatic resets included;
 - the rule policy (``baselines.LeeChongPolicy``) treats robots alike: permuting the order
   of the observations permutes the actions the same way, bit for bit.
@@ -21,7 +21,7 @@ of observation noise (σ or a (σ_range, σ_bearing) pair), action noise, the se
 spread and robot failures (both ``failed_robots`` modes, rates up to 1) is on in some
 cases and off in others, all of them together in about half. There the properties are
 the ones the failure contract allows (``FlockingEnv``'s Robustness section and
-``training.vec_env``'s module docstring): a failed agent appears in its step's dicts with
+``training.sb3.vec_env``'s module docstring): a failed agent appears in its step's dicts with
 ``termination`` True, never also truncated, then is gone from ``agents`` until a reset, and
 never moves again; an episode whose robots all failed is over (``step`` raises until
 ``reset``, and the rollout resets and goes on); the checks of space, finiteness and
@@ -305,7 +305,7 @@ def test_aec_env_gives_what_the_parallel_env_gives(case: Case) -> None:
 @PROPERTY
 @given(cases(), st.integers(1, 3))
 def test_vec_env_world_0_replays_the_parallel_env(case: Case, n_worlds: int) -> None:
-    vec_env = pytest.importorskip("training.vec_env")
+    vec_env = pytest.importorskip("training.sb3.vec_env")
     venv = vec_env.FlockingVecEnv(n_worlds=n_worlds, seed=case.seed, **case.kwargs)
     par = flocking_v0.parallel_env(**case.kwargs)
     n = case.n
@@ -662,7 +662,7 @@ BATCH_KEYS = {"reward_terms", "contacts", "alive", "final_metrics"}
 @PROPERTY
 @given(cases(robust=True), st.integers(1, 3))
 def test_vec_env_world_0_replays_the_parallel_env_robust(case: Case, n_worlds: int) -> None:
-    vec_env = pytest.importorskip("training.vec_env")
+    vec_env = pytest.importorskip("training.sb3.vec_env")
     venv = vec_env.FlockingVecEnv(n_worlds=n_worlds, seed=case.seed, **case.kwargs)
     par = flocking_v0.parallel_env(**case.kwargs)
     n = case.n
@@ -751,7 +751,7 @@ def test_rule_policy_permutes_with_the_robots_robust(case: Case, random: Any) ->
 # that each contract fails when an import crosses it, on a copy of the packages.
 
 VIOLATIONS = {
-    "layers": ("swarm_env/params.py", "import training.config\n"),
+    "layers": ("swarm_env/params.py", "import training.runs.config\n"),
     "light": ("baselines/lee_chong/policy.py", "import torch\n"),
     "world-layers": ("swarm_env/world.py", "from swarm_env import env\n"),
     "pure-world": ("swarm_env/sensing.py", "import gymnasium\n"),

@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from swarm_env.cli import main as cli_main
-from training.harness import METRICS, MetricSummary, SpecFactory, bootstrap_ci, iqm_ci
+from training.evaluation.harness import METRICS, MetricSummary, SpecFactory, bootstrap_ci, iqm_ci
+from training.evaluation.specs import policy_from_spec
 from training.leaderboard import (
     EPISODES_FILE,
     ModelChanged,
@@ -28,7 +29,6 @@ from training.leaderboard import (
     spec_fingerprint,
     stale_episodes,
 )
-from training.policy_specs import policy_from_spec
 
 ENV = {"n_robots": 6, "max_cycles": 12}
 
@@ -186,7 +186,7 @@ def test_the_best_mean_of_a_column_is_picked_by_its_direction():
 
 
 def plan_metrics():
-    from training.harness import METRICS
+    from training.evaluation.harness import METRICS
 
     return METRICS
 

@@ -22,7 +22,10 @@ import pytest
 
 from swarm_env.cli import main as cli_main
 from training import leaderboard as lb
-from training.harness import METRICS
+from training.commands import leaderboard as lb_command
+from training.evaluation.harness import METRICS, SpecFactory
+from training.evaluation.specs import policy_from_spec
+from training.leaderboard import episodes as lb_episodes
 
 ENV = {"n_robots": 6, "max_cycles": 12}
 
@@ -95,8 +98,8 @@ def no_episodes(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("an episode ran")
 
-    monkeypatch.setattr(lb, "run_pending", refuse)
-    monkeypatch.setattr(lb, "leaderboard_episode", refuse)
+    monkeypatch.setattr(lb_command, "run_pending", refuse)
+    monkeypatch.setattr(lb_episodes, "leaderboard_episode", refuse)
 
 
 def run_cli(config: Path, *flags: str) -> int:
@@ -374,7 +377,7 @@ def test_each_row_is_appended_by_one_write_of_a_whole_line(tmp_path, monkeypatch
     config = write_plan(tmp_path, _small_plan(tmp_path))
     plan = lb.load_plan(config)
     path = plan.out / lb.EPISODES_FILE
-    factories = {s: lb.SpecFactory(s, lb.policy_from_spec(s)) for s in ("zero", "goal")}
+    factories = {s: SpecFactory(s, policy_from_spec(s)) for s in ("zero", "goal")}
     pending = lb.pending_episodes(plan, {}, factories)
     writes: list[bytes] = []
     real_write = os.write

@@ -10,8 +10,8 @@ import torch
 from stable_baselines3 import PPO
 
 from baselines.lee_chong import LeeChongPolicy
-from training.config import TrainConfig, load_config
-from training.imitation import (
+from training.runs.config import TrainConfig, load_config
+from training.sb3.imitation import (
     FreezeActor,
     TeacherRegulariser,
     actor_parameters,
@@ -19,8 +19,8 @@ from training.imitation import (
     fit_actor,
     mean_actions,
 )
-from training.trainer import make_model, make_training_env
-from training.vec_env import FlockingVecEnv
+from training.sb3.trainer import make_model, make_training_env
+from training.sb3.vec_env import FlockingVecEnv
 
 # Each robot sees the goal in its own random frame and is paid for moving along it: the
 # policy must learn to read G from its observation and turn it into an action.
@@ -208,7 +208,7 @@ def test_the_teacher_regulariser_pulls_the_actor_to_the_teacher_after_each_updat
 def test_a_training_run_imitates_first_and_logs_it(tmp_path: Path) -> None:
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    from training.trainer import train
+    from training.sb3.trainer import train
 
     cfg = load_config(
         None,
@@ -238,8 +238,8 @@ def test_a_signal_during_imitation_marks_the_run_interrupted(
     import os
     import signal
 
-    import training.trainer as trainer
-    from training.signals import TrainingInterrupted
+    import training.sb3.trainer as trainer
+    from training.runs.signals import TrainingInterrupted
 
     def dagger_then_sigint(*args: object, **kwargs: object) -> list[dict[str, float]]:
         os.kill(os.getpid(), signal.SIGINT)  # as Ctrl-C during the first round
@@ -263,8 +263,8 @@ def test_a_signal_during_imitation_marks_the_run_interrupted(
 def test_the_teacher_is_the_rules_under_the_configured_reading(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    from training import imitation
-    from training.config import ConfigError
+    from training.runs.config import ConfigError
+    from training.sb3 import imitation
 
     with pytest.raises(ConfigError, match="did you mean 'gated'"):
         load_config(None, [*TINY_IMITATION, "pretrain.reading=gatd"])

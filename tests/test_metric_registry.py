@@ -28,11 +28,8 @@ from swarm_env.registry import (
     unregister_metric,
 )
 
-# The hand-written table this one replaces, wherever training/'s move into subpackages put it.
-try:
-    harness: Any = importlib.import_module("training.evaluation.harness")
-except ModuleNotFoundError:  # pragma: no cover - the flat layout
-    harness = importlib.import_module("training.harness")
+# The hand-written table this one replaces.
+harness: Any = importlib.import_module("training.evaluation.harness")
 
 
 def _zero(env: Any) -> Any:

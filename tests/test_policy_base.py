@@ -53,8 +53,8 @@ def test_every_policy_of_baselines_is_a_batch_policy(make: type) -> None:
 
 def test_the_training_policies_are_batch_policies() -> None:
     pytest.importorskip("stable_baselines3")
-    from training.policy_specs import SB3Policy
-    from training.residual import ResidualPolicy
+    from training.evaluation.specs import SB3Policy
+    from training.sb3.residual import ResidualPolicy
 
     assert issubclass(SB3Policy, BatchPolicy) and issubclass(ResidualPolicy, BatchPolicy)
 

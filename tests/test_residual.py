@@ -1,4 +1,4 @@
-"""Residual policies on the rule controller (training.residual): training side and
+"""Residual policies on the rule controller (training.sb3.residual): training side and
 evaluation side act as ``cap(rules + scale * clip(r))``, and ``model:PATH`` of a residual run
 acts as the rules plus its correction."""
 
@@ -13,12 +13,12 @@ from shared import TINY_TRAIN as TINY
 
 from baselines import LeeChongPolicy
 from swarm_env import flocking_v0
-from training.config import ConfigError, load_config
-from training.policy_specs import policy_from_spec
-from training.residual import ResidualActions, ResidualPolicy, compose
-from training.train import main
-from training.trainer import make_training_env
-from training.vec_env import FlockingVecEnv
+from training.commands.train import main
+from training.evaluation.specs import policy_from_spec
+from training.runs.config import ConfigError, load_config
+from training.sb3.residual import ResidualActions, ResidualPolicy, compose
+from training.sb3.trainer import make_training_env
+from training.sb3.vec_env import FlockingVecEnv
 
 
 def test_compose_adds_the_clipped_scaled_residual_and_caps_the_norm() -> None:

@@ -8,6 +8,7 @@ robot-steps). The checks that need no Ray (imports, bad inputs) run without star
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import logging
 import os
@@ -29,9 +30,10 @@ torch = pytest.importorskip("torch")
 from swarm_env import flocking_v0  # noqa: E402
 from swarm_env.cli import main as cli_main  # noqa: E402
 from training import rllib as rl  # noqa: E402
-from training.config import PPOConfig  # noqa: E402
-from training.evaluate import evaluate_policies  # noqa: E402
-from training.policy_specs import policy_from_spec, policy_name  # noqa: E402
+from training.commands.evaluate import evaluate_policies  # noqa: E402
+from training.evaluation.specs import policy_from_spec, policy_name  # noqa: E402
+from training.rllib import train as rl_train  # noqa: E402
+from training.runs.config import PPOConfig  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 N = 5
@@ -79,8 +81,8 @@ def one_line(capsys: pytest.CaptureFixture[str], command: str) -> str:
 # ---- without Ray running ------------------------------------------------------------------
 def test_import_training_and_swarm_env_do_not_import_ray() -> None:
     code = (
-        "import sys, swarm_env, training, training.rllib, training.policy_specs, "
-        "training.train, training.config\n"
+        "import sys, swarm_env, training, training.rllib, training.evaluation.specs, "
+        "training.commands.train, training.runs.config\n"
         "from training.rllib import rllib_config\n"
         "try:\n"
         "    rllib_config(n_robots=0)\n"
@@ -184,9 +186,9 @@ def test_rllib_spec_without_ray_is_one_line(
     (ckpt / rl.CHECKPOINT_FILE).write_text("{}")
     info = {"timesteps": 0, "n_robots": N, "policies": "shared", "modules": ["shared"]}
     (ckpt / rl.INFO_FILE).write_text(json.dumps({**info, "obs_dim": 82}))
-    real = rl.importlib.util.find_spec
+    real = importlib.util.find_spec
     monkeypatch.setattr(
-        rl.importlib.util, "find_spec", lambda name, *a: None if name == "ray" else real(name)
+        importlib.util, "find_spec", lambda name, *a: None if name == "ray" else real(name)
     )
     with pytest.raises(ValueError, match=r"needs ray\[rllib\], which is not installed"):
         policy_from_spec(f"rllib:{ckpt}")
@@ -241,7 +243,7 @@ def test_in_place_resume_drops_the_progress_rows_after_its_checkpoint(
     )
     run = SimpleNamespace(algo=_FakeAlgo(), cfg=cfg, timesteps=400)
     stop = SimpleNamespace(signum=None)
-    assert rl._loop(run, _FakeRecord(tmp_path), stop, in_place=True)  # type: ignore[arg-type]
+    assert rl_train._loop(run, _FakeRecord(tmp_path), stop, in_place=True)  # type: ignore[arg-type]
     got = [json.loads(line)["timesteps"] for line in progress.read_text().splitlines()]
     assert got == [200, 400, 600, 800]  # in order: the rows after 400 were trained again
     capsys.readouterr()
@@ -275,13 +277,13 @@ def test_train_rllib_gives_up_its_claim_on_the_run_folder_when_it_fails(
     """A run that ends (here: the algorithm cannot be built) releases the folder it was
     given, so that another process may take it (--overwrite, --resume), as SB3's does."""
     from swarm_env import clitools
-    from training.config import TrainConfig
+    from training.runs.config import TrainConfig
 
     def no_algo(cfg: Any, resume: Any) -> Any:
         raise RuntimeError("no algorithm")
 
-    monkeypatch.setattr(rl, "start_ray", lambda address=None, num_cpus=None: False)
-    monkeypatch.setattr(rl, "build_algo", no_algo)
+    monkeypatch.setattr(rl_train, "start_ray", lambda address=None, num_cpus=None: False)
+    monkeypatch.setattr(rl_train, "build_algo", no_algo)
     run_dir = tmp_path / "run"
     clitools.claim(run_dir)
     assert clitools.claim_key(run_dir) in clitools._HELD
@@ -448,10 +450,10 @@ def test_rllib_spec_scores_a_checkpoint_through_the_harness(trained_run: Path) -
 
 
 def test_rllib_spec_warns_when_the_env_observes_otherwise_than_its_run(trained_run: Path) -> None:
-    from training import policy_specs
+    from training.evaluation import specs as policy_specs
 
     if not hasattr(policy_specs, "rllib_run_config"):  # the change to policy_specs.py pending
-        pytest.skip("training.policy_specs does not read an RLlib run's [env] yet")
+        pytest.skip("training.evaluation.specs does not read an RLlib run's [env] yet")
     for spec in (f"rllib:{trained_run}", f"rllib:{trained_run / 'checkpoints/rllib_200_steps'}"):
         with pytest.warns(UserWarning, match=r"trained with frame='goal' \(here 'random'\)"):
             policy_from_spec(spec)(flocking_v0.parallel_env(n_robots=N, frame="random"))
@@ -465,7 +467,7 @@ def test_a_signal_saves_a_checkpoint_and_resume_continues_in_place(
     argv = [
         sys.executable,
         "-m",
-        "training.train",
+        "training.commands.train",
         *TINY_CLI,
         "--total-timesteps=1000000",
         "--checkpoint-every=0",

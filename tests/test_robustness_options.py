@@ -21,7 +21,7 @@ from swarm_env.obstacles import Obstacle
 from swarm_env.params import FlockingParams
 from swarm_env.scenarios import Scenario
 from swarm_env.sensing import nearest_neighbors
-from training.vec_env import FlockingVecEnv
+from training.sb3.vec_env import FlockingVecEnv
 
 WALL = Obstacle(np.array([[-20.0, 5.0], [20.0, 5.0], [20.0, 6.0], [-20.0, 6.0]]))
 PROBE = Scenario(name="probe", obstacles=(WALL,))  # G = (0, 1)
@@ -421,7 +421,7 @@ def test_actions_for_failed_agents_are_ignored_and_live_ones_required() -> None:
 
 def test_torchrl_refuses_failures_and_accepts_noise() -> None:
     pytest.importorskip("torchrl")
-    from training.torchrl import FlockingTorchRLEnv
+    from training.torchrl.env import FlockingTorchRLEnv
 
     with pytest.raises(ValueError, match="failure_rate"):
         FlockingTorchRLEnv(n_worlds=1, n_robots=3, failure_rate=0.1)
@@ -478,7 +478,7 @@ def test_an_episode_with_failures_is_filmed_with_each_robot_keeping_its_colour()
 
 def test_the_supersuit_route_refuses_failures_up_front() -> None:
     pytest.importorskip("supersuit")
-    from training.supersuit_route import make_supersuit_vec_env
+    from training.sb3.supersuit_route import make_supersuit_vec_env
 
     with pytest.raises(ValueError, match="failure_rate > 0"):
         make_supersuit_vec_env(1, n_robots=5, scenario="open", failure_rate=0.01)

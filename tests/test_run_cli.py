@@ -21,7 +21,7 @@ from baselines.simple import RandomPolicy
 from swarm_env.cli import main
 from swarm_env.episode import run_episode, to_jsonable
 from swarm_env.render import PALETTE, ROBOT_COLOR
-from training.policy_specs import policy_name
+from training.evaluation.specs import policy_name
 
 ROOT = Path(__file__).resolve().parents[1]
 FRAME_SIZE = 640  # the env's rgb_array frames are 640 x 640; the legend goes below

@@ -19,8 +19,8 @@ from shared import TINY_TRAIN
 from swarm_env.cli import main
 from swarm_env.episode import run_episode, to_jsonable
 from swarm_env.render import PALETTE, ROBOT_COLOR
-from training.policy_specs import checked_factory, model_policy
-from training.vec_env import THREAD_VARIABLES
+from training.evaluation.specs import checked_factory, model_policy
+from training.sb3.vec_env import THREAD_VARIABLES
 
 TRAIN = [
     "train",

@@ -13,8 +13,8 @@ from scipy.sparse import coo_matrix
 from swarm_env import flocking_v0
 from swarm_env import metrics as m
 from swarm_env.episode import run_episode
-from training import harness
-from training.policy_specs import builtin_policy
+from training.evaluation import harness
+from training.evaluation.specs import builtin_policy
 
 SQ3 = math.sqrt(3.0)
 

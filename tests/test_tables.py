@@ -38,8 +38,8 @@ def test_format_interval() -> None:
 
 def test_the_evaluation_report_and_the_leaderboard_write_a_value_alike() -> None:
     pytest.importorskip("stable_baselines3")
-    from training import report
-    from training.harness import MetricSummary
+    from training.evaluation import report
+    from training.evaluation.harness import MetricSummary
     from training.leaderboard import cell_text
 
     for v in (

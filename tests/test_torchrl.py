@@ -1,4 +1,4 @@
-"""training.torchrl: the batched TorchRL env over the world arrays, against the PettingZoo env."""
+"""training.torchrl.env: the batched TorchRL env over the world arrays, against PettingZoo."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from torchrl.envs.utils import check_env_specs
 
 from swarm_env import flocking_v0
 from swarm_env.rewards import TERMS
-from training.torchrl import (
+from training.torchrl.env import (
     GROUP,
     Adapter,
     FlockingTorchRLEnv,
@@ -314,7 +314,7 @@ def test_rollout_rate_reports_both_adapters() -> None:
 
 def test_import_training_and_swarm_env_stay_light() -> None:
     code = (
-        "import sys, swarm_env, training, training.vec_env\n"
+        "import sys, swarm_env, training, training.sb3.vec_env\n"
         "heavy = [m for m in ('torchrl', 'tensordict', 'benchmarl') if m in sys.modules]\n"
         "print(heavy)\n"
     )
@@ -327,8 +327,8 @@ def test_import_training_and_swarm_env_stay_light() -> None:
 @pytest.mark.parametrize(
     ("module", "missing", "hint"),
     [
-        ("training.torchrl", "tensordict", 'pip install -e ".[torchrl]"'),
-        ("training.benchmarl", "benchmarl", 'pip install -e ".[benchmarl]"'),
+        ("training.torchrl.env", "tensordict", 'pip install -e ".[torchrl]"'),
+        ("training.torchrl.benchmarl", "benchmarl", 'pip install -e ".[benchmarl]"'),
     ],
 )
 def test_importing_an_adapter_without_its_extra_names_the_extra(

@@ -22,12 +22,12 @@ import pytest
 from shared import TINY_TRAIN as TINY
 from stable_baselines3 import PPO
 
-import training.trainer as trainer_module
+import training.sb3.trainer as trainer_module
 from swarm_env.cli import main as cli_main
-from training.callbacks import RewardTermsCallback
-from training.run_folder import can_continue_in_place
-from training.signals import ForcedStop, SignalStop, TrainingInterrupted
-from training.vec_env import FlockingVecEnv
+from training.runs.folder import can_continue_in_place
+from training.runs.signals import ForcedStop, SignalStop, TrainingInterrupted
+from training.sb3.callbacks import RewardTermsCallback
+from training.sb3.vec_env import FlockingVecEnv
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN = "fig7_n4_s0"
@@ -258,7 +258,7 @@ def test_a_bad_output_folder_is_found_before_any_work(
 def test_a_config_that_cannot_be_read_is_one_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], kind: str
 ) -> None:
-    # The rule lives in training.config.read_toml: any unreadable file is a ConfigError.
+    # The rule lives in training.runs.config.read_toml: any unreadable file is a ConfigError.
     path = tmp_path / "cfg.toml"
     if kind == "a-folder":
         path.mkdir()
@@ -508,16 +508,16 @@ def test_a_seed_whose_folder_cannot_be_written_stops_all_before_any_starts(
 def test_a_failing_seed_does_not_hide_the_others(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import training.train as train_module
+    import training.sb3.trainer as trainer_module
 
-    real = train_module.train
+    real = trainer_module.train
 
     def fail_seed_1(cfg: Any, *args: Any, **kwargs: Any) -> Any:
         if cfg.seed == 1:
             raise RuntimeError("boom")
         return real(cfg, *args, **kwargs)
 
-    monkeypatch.setattr(train_module, "train", fail_seed_1)
+    monkeypatch.setattr(trainer_module, "train", fail_seed_1)
     out = tmp_path / "runs"
     assert train(*SHORT, f"--output-dir={out}", "--seeds", "0", "1", "2") == 1
     assert status(out / "fig7_n4_s0")["state"] == "finished"
@@ -554,7 +554,7 @@ def test_an_interrupt_stops_this_seed_with_a_checkpoint_and_starts_no_other(
 def test_jobs_train_seeds_in_child_processes_and_report_a_failed_one(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import training.train as train_module
+    import training.commands.train as train_module
 
     real = train_module.child_command
 
@@ -620,7 +620,7 @@ def test_ctrl_c_with_jobs_checkpoints_every_running_seed_and_starts_no_other(
 def test_a_child_stopped_or_killed_from_outside_makes_the_exit_status_one() -> None:
     import argparse
 
-    from training.train import SeedRun, _record_exit, exit_status
+    from training.commands.train import SeedRun, _record_exit, exit_status
 
     def ended(code: int) -> SeedRun:
         run = SeedRun(seed=0, plan=None, args=argparse.Namespace())  # type: ignore[arg-type]

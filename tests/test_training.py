@@ -18,11 +18,11 @@ from stable_baselines3 import PPO
 from swarm_env import flocking_v0
 from swarm_env.cli import main as cli_main
 from swarm_env.rewards import TERMS
-from training.config import ConfigError, TrainConfig, load_config
-from training.run_folder import choose_run_dir
-from training.supersuit_route import make_supersuit_vec_env
-from training.train import main
-from training.trainer import train
+from training.commands.train import main
+from training.runs.config import ConfigError, TrainConfig, load_config
+from training.runs.folder import choose_run_dir
+from training.sb3.supersuit_route import make_supersuit_vec_env
+from training.sb3.trainer import train
 
 # The training configs; configs/leaderboard.toml is the leaderboard's plan, not a training
 # config (tests/test_leaderboard.py loads it).

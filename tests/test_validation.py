@@ -174,7 +174,7 @@ def test_scenario_accepts_numpy_values_and_stores_python_floats() -> None:
 
 # ---- the training config ---------------------------------------------------------------
 def test_config_file_that_is_a_directory_or_not_utf8_is_one_line(tmp_path: Path) -> None:
-    from training.config import ConfigError, read_toml
+    from training.runs.config import ConfigError, read_toml
 
     binary = tmp_path / "model.zip"
     binary.write_bytes(b"PK\x03\x04\xff\xfe\x00seed = 1\n")
@@ -186,7 +186,7 @@ def test_config_file_that_is_a_directory_or_not_utf8_is_one_line(tmp_path: Path)
 
 
 def test_train_config_accepts_numpy_scalars_and_writes_them_back() -> None:
-    from training.config import PPOConfig, TrainConfig
+    from training.runs.config import PPOConfig, TrainConfig
 
     cfg = TrainConfig(
         env={
@@ -222,7 +222,7 @@ def test_train_config_refuses_a_run_that_cannot_fit_in_memory(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     from swarm_env.params import MEMORY_LIMIT_ENV
-    from training.config import ConfigError, TrainConfig
+    from training.runs.config import ConfigError, TrainConfig
 
     monkeypatch.setenv(MEMORY_LIMIT_ENV, "1e9")
     small = TrainConfig(env={"n_robots": 20}, n_worlds=8)

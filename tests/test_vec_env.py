@@ -26,7 +26,7 @@ from swarm_env import flocking_v0
 from swarm_env.obstacles import Obstacle
 from swarm_env.rewards import TERMS
 from swarm_env.scenarios import Scenario
-from training.vec_env import THREAD_VARIABLES, FlockingVecEnv
+from training.sb3.vec_env import THREAD_VARIABLES, FlockingVecEnv
 
 MAX_CYCLES = 5
 WALL = Obstacle(np.array([[-10.0, 5.0], [10.0, 5.0], [10.0, 6.0], [-10.0, 6.0]]))
@@ -351,7 +351,7 @@ def test_render_tiles_one_frame_per_world() -> None:
 
 def test_importing_swarm_env_imports_no_torch() -> None:
     code = (
-        "import sys, swarm_env, swarm_env.flocking_v0, training, training.config; "
+        "import sys, swarm_env, swarm_env.flocking_v0, training, training.runs.config; "
         "bad = [m for m in ('torch', 'stable_baselines3') if m in sys.modules]; "
         "assert not bad, bad"
     )
@@ -474,7 +474,7 @@ def test_a_fresh_script_gets_one_thread() -> None:
     """The trap itself: a script that never touches torch's threads, run as a user runs it."""
     code = (
         "import torch; before = torch.get_num_threads(); "
-        "from training.vec_env import FlockingVecEnv; "
+        "from training.sb3.vec_env import FlockingVecEnv; "
         "FlockingVecEnv(n_worlds=1, n_robots=3, scenario='open'); "
         "print(before, torch.get_num_threads())"
     )

@@ -1,25 +1,22 @@
-"""Training recipes for swarm_env: Stable-Baselines3 (the ``train`` extra), RLlib, TorchRL
-and BenchMARL (their own extras).
+"""Training recipes for swarm_env. The subpackages are the map:
 
-Modules (import them directly; this package imports nothing heavy on its own):
+- ``training.runs``: what every backend shares: the run's config (``TrainConfig``), its
+  folder and ``status.json``, checkpoints, clean stops on SIGINT/SIGTERM.
+- ``training.sb3``: Stable-Baselines3 (the ``train`` extra): ``FlockingVecEnv``, the PPO
+  trainer, callbacks, the attention extractor, shared exploration, imitation, residual
+  policies, the SuperSuit route.
+- ``training.rllib``: RLlib (the ``rllib`` extra): PPO config, training run, checkpoint policy.
+- ``training.torchrl``: TorchRL (the ``torchrl`` extra) and BenchMARL (``benchmarl``).
+- ``training.evaluation``: policy specs, the evaluation harness and its statistics, the
+  report of ``swarm-env evaluate``.
+- ``training.leaderboard``: ``swarm-env leaderboard``, every controller on every scenario.
+- ``training.bench``: ``swarm-env bench``, speed measured side by side with the peers.
+- ``training.commands``: the ``swarm-env`` commands' argument parsing and ``main``.
 
-- ``training.vec_env``: ``FlockingVecEnv``, a native SB3 ``VecEnv`` with parameter sharing.
-- ``training.supersuit_route``: the PettingZoo tutorial route through SuperSuit, fixed.
-- ``training.config``: ``TrainConfig``, loaded from TOML and flags, validated.
-- ``training.train``: the ``swarm-env train`` command (PPO on ``FlockingVecEnv``), over
-  ``training.trainer`` (the env, the model and the training loop), ``training.run_folder``
-  (run folders and their ``status.json``), ``training.checkpoints`` (reading and checking
-  a checkpoint), ``training.signals`` (clean stops on SIGINT/SIGTERM) and
-  ``training.callbacks`` (reward terms, progress bar, checkpoints).
-- ``training.evaluate``: the ``swarm-env evaluate`` command, over ``training.policy_specs``
-  (a policy spec to a policy), ``training.harness`` (episodes and their statistics) and
-  ``training.report`` (tables and plots).
-- ``training.bench``, ``training.bench_report``, ``training.timing``, ``training.peers``:
-  speed measurements (``swarm-env bench``).
-- ``training.torchrl``: ``FlockingTorchRLEnv``, a batched TorchRL env over the world arrays,
-  and ``rollout_rate`` (the ``torchrl`` extra); ``training.benchmarl``: the BenchMARL tasks
-  (the ``benchmarl`` extra). docs/torchrl.md.
+``training.features`` stays importable: the committed model zips pickle
+``training.features.NeighborAttentionExtractor`` (now in ``training.sb3.features``).
 
 ``import swarm_env`` and ``import training`` never import torch, SB3, Ray, TorchRL or
-BenchMARL; only these modules do.
+BenchMARL; each extra is imported only inside its own subpackage (the import contracts in
+pyproject.toml check this).
 """

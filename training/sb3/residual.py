@@ -1,0 +1,129 @@
+"""Residual policies: the rule controller's action plus a learned correction.
+
+Residual policy learning (Silver, Allen, Tenenbaum & Kaelbling 2018; Johannink et al.,
+ICRA 2019) trains a policy ``r(o)`` whose action is added to a fixed base controller's:
+
+    a = cap(base(o) + scale * clip(r(o), -1, 1)),    cap(x) = x / max(1, |x|)
+
+Here the base is the paper's rule controller (``baselines.lee_chong.LeeChongPolicy`` under a
+named reading), which is memoryless and acts from the same observation, so the residual
+policy is as decentralised as the rules: no robot reads anything but its own observation.
+At ``r = 0`` it is the rules exactly, so PPO starts from the rules' behaviour (their lattice,
+their one swarm) and only has to learn where to depart from it, by at most ``scale`` of
+``max_step`` per component. ``cap`` is the rules' own cap at norm 1 (``LeeChongPolicy.act``).
+
+``[residual] base = "rules"`` in a training config turns it on (``training.runs.config.
+ResidualConfig``). ``ResidualActions`` is the training side: a VecEnv wrapper that takes
+the learned ``r`` as the agent's action and steps the worlds with ``a``; SB3 sees an
+ordinary Box action, so PPO's log-probabilities are those of ``r``. ``ResidualPolicy`` is the
+evaluation side: ``model:PATH`` of such a run (``training.evaluation.specs.model_policy`` reads
+the ``[residual]`` table of the config beside the model) acts with ``a`` through the
+PettingZoo API, and reports the rule controller's behaviour codes, so ``swarm-env run`` colours
+its robots as it does the rules'.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
+
+from baselines.base import BatchPolicy
+from baselines.lee_chong import LeeChongPolicy
+
+BaseAct = Callable[[np.ndarray], np.ndarray]
+
+
+def compose(base: np.ndarray, residual: np.ndarray, scale: float) -> np.ndarray:
+    """``cap(base + scale * clip(residual, -1, 1))`` per row, float32: (N, 2) -> (N, 2).
+
+    The cap keeps the sum's direction (the world would otherwise clip each component first,
+    ``swarm_env.world``). It leaves a norm within 1e-6 of 1 to the world's own cap, so that a
+    zero residual passes the base's float32 action through bit for bit."""
+    action = np.asarray(base, np.float64) + scale * np.clip(residual, -1.0, 1.0)
+    norm = np.hypot(action[:, 0], action[:, 1])
+    divisor = np.where(norm > 1.0 + 1e-6, norm, 1.0)
+    return (action / divisor[:, None]).astype(np.float32)
+
+
+class ResidualActions(VecEnvWrapper):
+    """A VecEnv whose actions are residuals on ``base_act`` (see the module doc).
+
+    ``base_act`` maps the ``(num_envs, obs_dim)`` observations the agent last saw to the base
+    controller's ``(num_envs, 2)`` actions; each step the wrapped VecEnv is stepped with
+    ``compose(base_act(obs), actions, scale)``. The observations kept are those returned by
+    ``reset`` and ``step_wait`` (after an automatic reset, the new episode's first), which are
+    the ones the agent's next actions answer. It must wrap the raw env, inside any
+    observation normalisation, since the base reads raw observations.
+    """
+
+    def __init__(self, venv: VecEnv, base_act: BaseAct, scale: float) -> None:
+        super().__init__(venv)
+        if not (np.isfinite(scale) and scale > 0):
+            raise ValueError(f"ResidualActions: scale must be a finite number > 0, got {scale!r}")
+        self.base_act = base_act
+        self.scale = float(scale)
+        self._obs: np.ndarray | None = None
+
+    def reset(self) -> Any:
+        obs = self.venv.reset()
+        assert isinstance(obs, np.ndarray)  # FlockingVecEnv's flat (num_envs, obs_dim) batch
+        self._obs = obs
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        if self._obs is None:
+            raise RuntimeError("ResidualActions: step_async() before reset()")
+        residual = np.asarray(actions, dtype=np.float64)
+        if residual.shape != (self.num_envs, 2):
+            raise ValueError(
+                f"ResidualActions: actions must have shape ({self.num_envs}, 2), got "
+                f"{residual.shape}"
+            )
+        self.venv.step_async(compose(self.base_act(self._obs), residual, self.scale))
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        assert isinstance(obs, np.ndarray)
+        self._obs = obs
+        return obs, rewards, dones, infos
+
+
+class ResidualPolicy(BatchPolicy):
+    """A residual model acting through the PettingZoo API: ``compose(rules(o), model(o))``.
+
+    ``learned`` is the policy of the residual (e.g. ``training.evaluation.specs.SB3Policy``),
+    ``rules`` the base controller (a ``LeeChongPolicy`` built on the same env). Both act on
+    the same observation batch, so both see exactly what the robot sees.
+    """
+
+    def __init__(self, learned: BatchPolicy, rules: LeeChongPolicy, scale: float) -> None:
+        self.learned = learned
+        self.rules = rules
+        self.scale = float(scale)
+
+    @property
+    def behaviors(self) -> tuple[str, ...]:
+        """The rule controller's behaviour names (``swarm-env run`` colours robots by them)."""
+        return self.rules.behaviors
+
+    @property
+    def last_behavior(self) -> Any:
+        """The rule controller's behaviour codes of the last call."""
+        return self.rules.last_behavior
+
+    def act(self, batch: np.ndarray) -> np.ndarray:
+        """(N, obs_dim) observations -> (N, 2) float32 ``compose(rules, learned)``."""
+        return compose(self.rules.act(batch), self.learned.act(batch), self.scale)
+
+    def seed(self, seed: int) -> None:
+        """Seed both parts (neither draws at random today)."""
+        self.rules.seed(seed)
+        self.learned.seed(seed)
+
+    def no_agents(self) -> None:
+        """Keeps the rules' ``last_behavior`` consistent (empty)."""
+        self.rules.no_agents()
