@@ -350,10 +350,9 @@ def render_frame(spec: RenderSpec, size: tuple[int, int] = (640, 640)) -> np.nda
     thin lines between robots at about d_u, obstacles filled grey polygons, the goal line
     dashed, the light source (``spec.goal_point``) a star, or an arrow on the frame's edge
     toward it when it lies outside, the goal axis an arrow in the top-right corner, the
-    caption top-left. The
-    world area ``spec.bounds`` is fitted into the frame inside a margin of 5 % of the frame's
-    shorter side, aspect ratio kept, world y pointing up. Non-finite positions are skipped.
-    The same spec always gives the same frame.
+    caption top-left. The world area ``spec.bounds`` is fitted into the frame inside a
+    margin of 5 % of the frame's shorter side, aspect ratio kept, world y pointing up.
+    Non-finite positions are skipped. The same spec always gives the same frame.
 
     Args:
         spec: what to draw.
@@ -362,8 +361,6 @@ def render_frame(spec: RenderSpec, size: tuple[int, int] = (640, 640)) -> np.nda
     Returns:
         An ``(height, width, 3)`` ``uint8`` RGB array.
     """
-    from PIL import Image, ImageDraw
-
     width, height = (int(s) for s in size)
     if width < 16 or height < 16:
         raise ValueError(f"size must be (width, height) with both >= 16, got {size!r}")
@@ -371,8 +368,41 @@ def render_frame(spec: RenderSpec, size: tuple[int, int] = (640, 640)) -> np.nda
     margin = max(2, round(0.05 * min(width, height)))
     transform = _make_transform(spec.bounds, width, height, margin)
     finite = np.isfinite(positions).all(axis=1)
+    # PIL layer: obstacles and the sensing circle (a handful of shapes).
+    image = _background(spec, positions, finite, transform, width, height)
+    # numpy layer: goal line, links, robots (vectorised over robots and links).
+    goal_norm = float(np.linalg.norm(goal))
+    unit_goal = goal / goal_norm if math.isfinite(goal_norm) and goal_norm > 0 else None
+    if unit_goal is not None and spec.goal_offset is not None and math.isfinite(spec.goal_offset):
+        a, b = _goal_line_dashes(transform, unit_goal, float(spec.goal_offset), width, height)
+        _draw_segments(image, a, b, np.array(GOAL_COLOR, dtype=np.uint8), thickness=2)
+    _draw_swarm(
+        image, spec, positions[finite], None if labels is None else labels[finite], transform
+    )
+    # Overlays: light source, goal arrow with label, caption. Drawn by PIL on small crops
+    # only, so no full-frame conversion is needed.
+    if spec.goal_point is not None:
+        _draw_light_source(image, transform(np.asarray(spec.goal_point, dtype=np.float64)))
+    font = _font()
+    if unit_goal is not None:
+        _draw_goal_arrow(image, font, unit_goal)
+    if spec.caption:
+        _draw_caption(image, font, spec.caption)
+    return image
 
-    # -- PIL layer: obstacles and the sensing circle (a handful of shapes) ------------------
+
+def _background(
+    spec: RenderSpec,
+    positions: np.ndarray,
+    finite: np.ndarray,
+    transform: _Transform,
+    width: int,
+    height: int,
+) -> np.ndarray:
+    """A new frame with the obstacles (filled polygons) and the sensing circle of robot 0
+    drawn by PIL; a plain background array when there is neither."""
+    from PIL import Image, ImageDraw
+
     outlines = []
     for polygon in spec.polygons:
         vertices = np.asarray(polygon, dtype=np.float64).reshape(-1, 2)
@@ -384,56 +414,49 @@ def render_frame(spec: RenderSpec, size: tuple[int, int] = (640, 640)) -> np.nda
         r = spec.sensing_radius * transform.scale
         if math.isfinite(r) and r > 0:
             circle = (cx - r, cy - r, cx + r, cy + r)
-    if outlines or circle is not None:
-        canvas = Image.new("RGB", (width, height), BACKGROUND)
-        draw = ImageDraw.Draw(canvas)
-        for outline in outlines:
-            draw.polygon(outline, fill=OBSTACLE_COLOR, outline=OBSTACLE_OUTLINE)
-        if circle is not None:
-            draw.ellipse(circle, outline=SENSING_COLOR, width=1)
-        image = np.array(canvas)
-    else:
+    if not outlines and circle is None:
         # Nothing for PIL to draw: skip a full-frame PIL -> numpy conversion.
         image = np.empty((height, width, 3), dtype=np.uint8)
         image[...] = BACKGROUND
+        return image
+    canvas = Image.new("RGB", (width, height), BACKGROUND)
+    draw = ImageDraw.Draw(canvas)
+    for outline in outlines:
+        draw.polygon(outline, fill=OBSTACLE_COLOR, outline=OBSTACLE_OUTLINE)
+    if circle is not None:
+        draw.ellipse(circle, outline=SENSING_COLOR, width=1)
+    return np.array(canvas)
 
-    # -- numpy layer: goal line, links, robots (vectorised over robots and links) -----------
-    goal_norm = float(np.linalg.norm(goal))
-    unit_goal = goal / goal_norm if math.isfinite(goal_norm) and goal_norm > 0 else None
-    if unit_goal is not None and spec.goal_offset is not None and math.isfinite(spec.goal_offset):
-        a, b = _goal_line_dashes(transform, unit_goal, float(spec.goal_offset), width, height)
-        _draw_segments(image, a, b, np.array(GOAL_COLOR, dtype=np.uint8), thickness=2)
 
-    drawn = positions[finite]
+def _draw_swarm(
+    image: np.ndarray,
+    spec: RenderSpec,
+    drawn: np.ndarray,
+    labels: np.ndarray | None,
+    transform: _Transform,
+) -> None:
+    """The lattice links, then the robots as discs in their label colours (``drawn``: the
+    finite positions, ``labels`` theirs)."""
+    height, width = image.shape[:2]
     pixels = transform(drawn)
     pairs = _link_pairs(drawn, spec.d_u, spec.link_tolerance)
     _draw_segments(
         image, pixels[pairs[:, 0]], pixels[pairs[:, 1]], np.array(LINK_COLOR, dtype=np.uint8)
     )
-    if len(drawn) > 0:
-        radius = max(2.0, 0.15 * spec.d_u * transform.scale)
-        # Cap the disc at the frame size: beyond it a bigger stamp only costs memory.
-        radius = min(radius, float(max(width, height)))
-        if labels is None:
-            colors = np.array(ROBOT_COLOR, dtype=np.uint8)
-        else:
-            colors = PALETTE[np.mod(labels[finite], len(PALETTE))]
-        # Pixels far outside the frame: clip before the int cast so it cannot overflow.
-        clipped = np.clip(pixels, -2.0 * radius - 1, max(width, height) + 2.0 * radius + 1)
-        ix = np.floor(clipped[:, 0]).astype(np.intp)
-        iy = np.floor(clipped[:, 1]).astype(np.intp)
-        _stamp(image, ix, iy, _disc_offsets(radius), colors)
-
-    # -- overlays: light source, goal arrow with label, caption -----------------------------
-    # Drawn by PIL on small crops only, so no full-frame conversion is needed.
-    if spec.goal_point is not None:
-        _draw_light_source(image, transform(np.asarray(spec.goal_point, dtype=np.float64)))
-    font = _font()
-    if unit_goal is not None:
-        _draw_goal_arrow(image, font, unit_goal)
-    if spec.caption:
-        _draw_caption(image, font, spec.caption)
-    return image
+    if len(drawn) == 0:
+        return
+    radius = max(2.0, 0.15 * spec.d_u * transform.scale)
+    # Cap the disc at the frame size: beyond it a bigger stamp only costs memory.
+    radius = min(radius, float(max(width, height)))
+    if labels is None:
+        colors = np.array(ROBOT_COLOR, dtype=np.uint8)
+    else:
+        colors = PALETTE[np.mod(labels, len(PALETTE))]
+    # Pixels far outside the frame: clip before the int cast so it cannot overflow.
+    clipped = np.clip(pixels, -2.0 * radius - 1, max(width, height) + 2.0 * radius + 1)
+    ix = np.floor(clipped[:, 0]).astype(np.intp)
+    iy = np.floor(clipped[:, 1]).astype(np.intp)
+    _stamp(image, ix, iy, _disc_offsets(radius), colors)
 
 
 def _draw_on_crop(image: np.ndarray, box: tuple[int, int, int, int], paint: Any) -> None:
