@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -183,3 +185,26 @@ def test_a_model_runs_in_an_env_with_fewer_neighbour_slots() -> None:
     for kwargs in ({"n_neighbors": 12}, {"n_neighbors": 4, "n_lidar_rays": 16}):
         with pytest.raises(PolicyError, match="expects observations of shape"):
             SB3Policy(model, flocking_v0.parallel_env(scenario="open", n_robots=30, **kwargs))
+
+
+def test_the_committed_attention_models_load_through_the_old_module_path() -> None:
+    """The committed zips pickle ``training.features.NeighborAttentionExtractor``, the
+    path from before training/ had subpackages: they still load, with the extractor of
+    ``training.sb3.features``, and act."""
+    import zipfile
+
+    import training.features
+    from training.sb3.features import NeighborAttentionExtractor
+
+    root = Path(__file__).resolve().parents[1] / "docs/results/models/fig7_attention_s0"
+    zips = sorted(root.glob("checkpoints/model_*_steps.zip"))
+    assert zips, f"no committed attention checkpoint under {root}"
+    with zipfile.ZipFile(zips[0]) as z:
+        assert b"training.features" in z.read("data")  # what the zip names
+    assert training.features.NeighborAttentionExtractor is NeighborAttentionExtractor
+    model = PPO.load(str(zips[0]), device="cpu")
+    extractor = model.policy.features_extractor
+    assert type(extractor) is NeighborAttentionExtractor
+    obs = np.zeros((3, *model.observation_space.shape), dtype=np.float32)
+    actions, _ = model.predict(obs, deterministic=True)
+    assert actions.shape == (3, 2) and np.isfinite(actions).all()
