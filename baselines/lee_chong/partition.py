@@ -277,23 +277,53 @@ def find_passageways(
         raise ValueError(f"bounds must be 'obstacle_or_edge' or 'obstacles', got {bounds!r}")
     if favourite_by not in ("magnitude", "width"):
         raise ValueError(f"favourite_by must be 'magnitude' or 'width', got {favourite_by!r}")
-    n_rays = lidar.shape[1]
     sb = sensing_radius
-    eps = 1e-6 * sb
-    ray, _ = _ray_tables(n_rays)
     cos_forward = math.cos(forward_half_angle) - 1e-9
-    cos_trigger = cos_forward if trigger_half_angle is None else math.cos(trigger_half_angle) - 1e-9
-    near = sb if trigger_range is None else min(trigger_range, sb)
-    obstacle_ahead = _obstacle_ahead(
-        lidar < near - eps, goal, ray, cos_trigger, lidar, trigger_half_width
+    obstacle_ahead = _triggered(
+        lidar, goal, sb, cos_forward, trigger_half_angle, trigger_half_width, trigger_range
+    )
+    if not obstacle_ahead.any():  # every robot keeps G
+        return _nothing_ahead(obstacle_ahead, goal.copy())
+    return _passageways_ahead(
+        lidar, goal, obstacle_ahead, sb, cos_forward, free_fraction, bounds, favourite_by
     )
 
-    # Robots that see no obstacle ahead keep G; the rest is computed for the others only.
-    direction = goal.copy()
+
+def _triggered(
+    lidar: FloatArray,
+    goal: ComplexArray,
+    sb: float,
+    cos_forward: float,
+    trigger_half_angle: float | None,
+    trigger_half_width: float | None,
+    trigger_range: float | None,
+) -> BoolArray:
+    """(N,) ``obstacle_ahead`` of ``find_passageways``: a ray blocked nearer than
+    ``trigger_range`` (SB if None) within ``trigger_half_angle`` of G (the forward field's
+    cosine ``cos_forward`` if None) and, if ``trigger_half_width`` is given, within that
+    distance of the line through p_i along G."""
+    eps = 1e-6 * sb
+    ray, _ = _ray_tables(lidar.shape[1])
+    cos_trigger = cos_forward if trigger_half_angle is None else math.cos(trigger_half_angle) - 1e-9
+    near = sb if trigger_range is None else min(trigger_range, sb)
+    return _obstacle_ahead(lidar < near - eps, goal, ray, cos_trigger, lidar, trigger_half_width)
+
+
+def _passageways_ahead(
+    lidar: FloatArray,
+    goal: ComplexArray,
+    obstacle_ahead: BoolArray,
+    sb: float,
+    cos_forward: float,
+    free_fraction: float,
+    bounds: str,
+    favourite_by: str,
+) -> Passageways:
+    """``find_passageways`` where some robot has an obstacle ahead: the passageways and
+    the favourite of those robots (the others keep G)."""
+    n_rays = lidar.shape[1]
+    eps = 1e-6 * sb
     ahead_rows = obstacle_ahead.nonzero()[0]
-    n_ahead = len(ahead_rows)
-    if not n_ahead:
-        return _nothing_ahead(obstacle_ahead, direction)
     goal_ahead = goal[ahead_rows]
     ranges, ray_directions = _goal_frame_rings(lidar, ahead_rows, goal_ahead, sb)
     forward = ray_directions.real >= cos_forward
@@ -304,12 +334,9 @@ def find_passageways(
     distance = np.abs(center)
     magnitude = width / np.maximum(distance, eps)
     key = magnitude if favourite_by == "magnitude" else width
-    found, favourite = _favourites(owner, rank, key, center, n_ahead, n_rays)
-    # Where nothing is found: the most open forward ray (ties: the one closest to G).
-    open_key = np.where(forward, ranges + 1e-6 * ray_directions.real, -np.inf)
-    heading = ray_directions[np.arange(n_ahead), open_key.argmax(axis=1)]
-    if len(owner):
-        heading = np.where(found, unit_or(center[favourite], heading, eps), heading)
+    found, favourite = _favourites(owner, rank, key, center, len(ahead_rows), n_rays)
+    heading = _headings(ranges, ray_directions, forward, found, favourite, center, eps)
+    direction = goal.copy()
     direction[ahead_rows] = heading * goal_ahead
     return Passageways(
         obstacle_ahead,
@@ -323,3 +350,22 @@ def find_passageways(
         magnitude,
         center,
     )
+
+
+def _headings(
+    ranges: FloatArray,
+    ray_directions: ComplexArray,
+    forward: BoolArray,
+    found: BoolArray,
+    favourite: IntArray,
+    center: ComplexArray,
+    eps: float,
+) -> ComplexArray:
+    """(M,) the unit direction of f_max of each row in its goal frame: toward the centre of
+    its favourite passageway, or where none is found the most open forward ray (ties: the
+    one closest to G)."""
+    open_key = np.where(forward, ranges + 1e-6 * ray_directions.real, -np.inf)
+    heading = ray_directions[np.arange(len(ranges)), open_key.argmax(axis=1)]
+    if len(center):
+        heading = np.where(found, unit_or(center[favourite], heading, eps), heading)
+    return heading
