@@ -26,7 +26,7 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 def no_episodes(monkeypatch: pytest.MonkeyPatch) -> None:
     """Fail the test if the evaluation harness runs an episode: bad inputs must be found
     first."""
-    from training.commands import evaluate as ev
+    from training import evaluation as ev
 
     def run_episode(*args: Any, **kwargs: Any) -> Any:
         raise AssertionError("an episode ran before the bad input was found")

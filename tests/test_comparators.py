@@ -360,8 +360,8 @@ def test_rotating_the_robot_frame_rotates_the_action(cls: type) -> None:
 
 @pytest.mark.parametrize("spec", ["olfati-saber", "reynolds", "goal", "olfati-saber:c1_gamma=2"])
 def test_evaluate_command_runs_them(spec: str, tmp_path: pytest.TempPathFactory) -> None:
-    from training.commands import evaluate as ev
+    from training.commands import evaluate as evaluate_cmd
 
     argv = ["--policies", spec, "--scenarios", "fig9", "--n-robots", "6", "--max-cycles", "5"]
     argv += ["--seeds", "0", "--resamples", "50", "--no-plots", "--no-progress"]
-    assert ev.main([*argv, "--out", str(tmp_path)]) == 0
+    assert evaluate_cmd.main([*argv, "--out", str(tmp_path)]) == 0

@@ -16,7 +16,8 @@ import pytest
 from shared import run_evaluate as run_cli
 
 from swarm_env.episode import EpisodeRecord
-from training.commands import evaluate as ev
+from training import evaluation as ev
+from training.commands import evaluate as evaluate_cmd
 
 # Small and short, so that the many episodes of these tests stay quick.
 SMALL = {"n_robots": 8, "max_cycles": 20}
@@ -117,7 +118,7 @@ def test_episode_metrics_on_a_hand_built_record():
     rec.episode_reward = -8.0
     rec.inside_obstacle = 5
     m = ev.episode_metrics(rec)
-    assert tuple(m) == ev.METRIC_KEYS
+    assert tuple(m) == tuple(ev.EPISODE_METRICS)
     assert m["episode_reward_per_robot"] == -2.0
     assert m["final_mean_neighbors_at_du"] == 3.0
     assert m["time_mean_neighbors_at_du"] == pytest.approx(2.0)
@@ -173,7 +174,7 @@ def test_identical_seeds_give_identical_episodes_and_zero_width_cis():
     res = ev.evaluate_policies(
         {"random": ev.builtin_policy("random")}, ["open"], [5, 5, 5], SMALL, progress=False
     )
-    for key in ev.METRIC_KEYS:
+    for key in tuple(ev.EPISODE_METRICS):
         s = res.get("random", "open", key)
         if s.n:
             assert s.low == s.mean == s.high, key
@@ -271,7 +272,7 @@ def test_cli_writes_table_files_and_plots(tmp_path: Path, capsys: pytest.Capture
     _write_tb_events(tb / "PPO_1", [(300, 2.0), (100, -1.0), (200, 0.5)])
     out = tmp_path / "eval"
     argv = _cli_args(out, "--policies", "zero", "random", "--tb-logdir", str(tb))
-    assert ev.main(argv) == 0
+    assert evaluate_cmd.main(argv) == 0
     printed = capsys.readouterr().out
     assert "== open" in printed and "== fig9" in printed
     assert "percentile bootstrap" in printed and f"{FAST_CI} resamples" in printed
@@ -283,7 +284,7 @@ def test_cli_writes_table_files_and_plots(tmp_path: Path, capsys: pytest.Capture
 
     with (out / "results.csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 2 * 2 * len(ev.METRICS)  # policies x scenarios x metrics
+    assert len(rows) == 2 * 2 * len(ev.EPISODE_METRICS)  # policies x scenarios x metrics
     zero_progress = next(
         r
         for r in rows
@@ -513,7 +514,7 @@ def test_a_saved_sb3_model_is_evaluated_from_its_zip(
     out = tmp_path / "eval"
     base = ["--scenarios", "open", "--seeds", "0", "--n-robots", "4", "--max-cycles", "8"]
     base += ["--no-progress", "--no-plots", "--resamples", "100", "--out", str(out)]
-    assert ev.main([*base, "--policies", f"model:{run}", "zero"]) == 0
+    assert evaluate_cmd.main([*base, "--policies", f"model:{run}", "zero"]) == 0
     assert (out / "results.csv").is_file()
     with pytest.warns(UserWarning, match=r"n_neighbors=16 \(here 4\)"):
         assert run_cli([*base, "--policies", spec, "--n-neighbors", "4"]) == 2
@@ -535,7 +536,7 @@ def test_n_neighbors_all_reaches_the_env_and_a_typo_is_refused(
 ) -> None:
     """``--n-neighbors all`` is the env's ``n_neighbors="all"`` (K = n_robots − 1); any other
     word is one line naming both forms."""
-    parser = ev.build_parser()
+    parser = evaluate_cmd.build_parser()
     assert parser.parse_args(["--n-neighbors", " ALL "]).n_neighbors == "all"
     assert parser.parse_args(["--n-neighbors", "6"]).n_neighbors == 6
     with pytest.raises(SystemExit):
@@ -544,7 +545,7 @@ def test_n_neighbors_all_reaches_the_env_and_a_typo_is_refused(
     out = tmp_path / "eval"
     argv = ["--scenarios", "open", "--seeds", "0", "--n-robots", "4", "--max-cycles", "4"]
     argv += ["--no-progress", "--no-plots", "--resamples", "100", "--out", str(out)]
-    assert ev.main([*argv, "--policies", "rules", "--n-neighbors", "all"]) == 0
+    assert evaluate_cmd.main([*argv, "--policies", "rules", "--n-neighbors", "all"]) == 0
     assert '"n_neighbors": "all"' in (out / "results.json").read_text()
 
 
@@ -555,7 +556,7 @@ def test_evaluate_records_its_command_and_commit(tmp_path: Path) -> None:
     out = tmp_path / "eval"
     argv = ["--scenarios", "open", "--seeds", "0", "--n-robots", "4", "--max-cycles", "4"]
     argv += ["--no-progress", "--no-plots", "--resamples", "100", "--out", str(out)]
-    assert ev.main([*argv, "--policies", "zero"]) == 0
+    assert evaluate_cmd.main([*argv, "--policies", "zero"]) == 0
     doc = json.loads((out / "results.json").read_text())
     command = "swarm-env evaluate " + " ".join(argv) + " --policies zero"
     assert doc["command"] == command

@@ -14,7 +14,7 @@ import pytest
 from shared import run_evaluate as run_cli
 
 from swarm_env.clitools import CommandError
-from training.commands import evaluate as ev
+from training import evaluation as ev
 from training.evaluation import report
 
 SMALL = {"n_robots": 6, "max_cycles": 12}
@@ -138,12 +138,12 @@ def test_a_method_is_the_iqm_of_its_training_seeds_means():
     # rliable draws one (runs x tasks) index matrix per resample, so an interval depends on
     # the other tasks bootstrapped with it: the reference is over every metric's seed means.
     members = ("m[a]", "m[b]", "m[c]")
-    scores = [[res.get(p, "open", k).mean for k in ev.METRIC_KEYS] for p in members]
-    expected = ev.iqm_ci(scores, n_resamples=FAST_CI, seed=0)[ev.METRIC_KEYS.index(key)]
+    scores = [[res.get(p, "open", k).mean for k in tuple(ev.EPISODE_METRICS)] for p in members]
+    expected = ev.iqm_ci(scores, n_resamples=FAST_CI, seed=0)[tuple(ev.EPISODE_METRICS).index(key)]
     assert agg == expected and agg.n == 3 and agg.mean == pytest.approx(np.mean(seeds))
     assert res.get("zero", "open", key).mean == 0.0  # a policy keeps its mean over episodes
     rows = res.aggregate_rows()
-    assert len(rows) == len(ev.METRICS) and rows[0]["training_seeds"] == "m[a] m[b] m[c]"
+    assert len(rows) == len(ev.EPISODE_METRICS) and rows[0]["training_seeds"] == "m[a] m[b] m[c]"
     data = res.to_json()
     assert data["methods"] == {"m": ["m[a]", "m[b]", "m[c]"]}
     assert data["aggregate_ci"]["method"] == ev.AGGREGATE_METHOD
@@ -209,7 +209,7 @@ def test_one_name_for_several_models_reports_the_iqm_and_per_seed_rows(
 
     with (out / "aggregate.csv").open() as f:
         agg = list(csv.DictReader(f))
-    assert len(agg) == len(ev.METRICS) and {r["method"] for r in agg} == {"attn"}
+    assert len(agg) == len(ev.EPISODE_METRICS) and {r["method"] for r in agg} == {"attn"}
     assert agg[0]["training_seeds"] == "attn[s0] attn[s1] attn[s2]"
     assert agg[0]["n_training_seeds"] == "3" and agg[0]["n_episodes_per_seed"] == "2"
     with (out / "results.csv").open() as f:
@@ -299,13 +299,13 @@ def test_a_path_holding_an_equals_sign_is_a_spec_not_an_alias():
 def test_a_method_cell_says_how_many_training_seeds_had_a_value():
     members = ["m[a]", "m[b]", "m[c]"]
     res = ev.EvaluationResults(members, ["open"], [0, 1], {}, methods={"m": members})
-    for key in ev.METRIC_KEYS:
+    for key in tuple(ev.EPISODE_METRICS):
         partial = key == "time_to_90pct_arrival_s"
         v = ev.MetricSummary(5.0, 5.0, 5.0, 1) if partial else ev.MetricSummary(1.0, 0.0, 2.0, 3)
         res.aggregate[("m", "open", key)] = v
     header, rows = ev.table_rows(res, "open")
     assert header == ["metric", "m (IQM, 3 training seeds)"]
-    by_key = dict(zip(ev.METRIC_KEYS, rows))
+    by_key = dict(zip(tuple(ev.EPISODE_METRICS), rows))
     assert by_key["time_to_90pct_arrival_s"][1] == "5.00 (1 of 3 seeds)"  # no width: the mean alone
     assert by_key["time_to_90pct_arrival_s"][0] == "time to 90% arrival (s) ↓"  # no episode note
     assert by_key["final_goal_progress"][1] == "1.00 [0, 2.00]"  # swarm_env.tables: a zero is "0"

@@ -497,9 +497,10 @@ def test_evaluate_jobs_2_refuses_a_model_changed_after_the_check(
     workers refuse it, and nothing is written."""
     run = tmp_path / "run"
     shutil.copytree(model_run, run)
-    from training.commands import evaluate as ev
+    from training import evaluation as ev
+    from training.commands import evaluate as evaluate_cmd
 
-    checked = ev.check_inputs
+    checked = evaluate_cmd.check_inputs
 
     def check_then_edit(args: Any) -> Any:
         inputs = checked(args)

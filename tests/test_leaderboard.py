@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from swarm_env.cli import main as cli_main
-from training.evaluation.harness import METRICS, MetricSummary, SpecFactory, bootstrap_ci, iqm_ci
+from swarm_env.registry import EPISODE_METRICS
+from training.evaluation.harness import MetricSummary, SpecFactory, bootstrap_ci, iqm_ci
 from training.evaluation.specs import policy_from_spec
 from training.leaderboard import (
     EPISODES_FILE,
@@ -186,9 +187,7 @@ def test_the_best_mean_of_a_column_is_picked_by_its_direction():
 
 
 def plan_metrics():
-    from training.evaluation.harness import METRICS
-
-    return METRICS
+    return tuple(EPISODE_METRICS.values())
 
 
 def test_the_claim_fails_when_the_lattice_or_the_swarm_is_lost_at_a_level(tmp_path):
@@ -281,7 +280,9 @@ def test_a_page_of_a_partial_run_says_what_is_missing(tmp_path, capsys):
     rows = []
     for seed in plan.seeds:
         key = episode_key("rules", "open", plan.env, seed, plan.record_every)
-        rows.append(json.dumps({"key": key, "metrics": {m.key: 0.5 for m in METRICS}}))
+        rows.append(
+            json.dumps({"key": key, "metrics": {m.key: 0.5 for m in EPISODE_METRICS.values()}})
+        )
     path.write_text("\n".join(rows) + "\n")
     assert cli_main(["leaderboard", "--config", str(config), "--page-only"]) == 0
     page = plan.page.read_text()

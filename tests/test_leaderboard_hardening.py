@@ -21,9 +21,10 @@ from pathlib import Path
 import pytest
 
 from swarm_env.cli import main as cli_main
+from swarm_env.registry import EPISODE_METRICS
 from training import leaderboard as lb
 from training.commands import leaderboard as lb_command
-from training.evaluation.harness import METRICS, SpecFactory
+from training.evaluation.harness import SpecFactory
 from training.evaluation.specs import policy_from_spec
 from training.leaderboard import episodes as lb_episodes
 
@@ -86,7 +87,7 @@ def fake_rows(plan: lb.Plan) -> list[str]:
             for spec in c.specs:
                 for seed in seeds:
                     key = lb.episode_key(spec, scenario, env, seed, plan.record_every)
-                    metrics = {m.key: 0.5 for m in METRICS}
+                    metrics = {m.key: 0.5 for m in EPISODE_METRICS.values()}
                     rows.append(json.dumps({"key": key, "spec": spec, "metrics": metrics}))
     return list(dict.fromkeys(rows))  # the level 0 of the curve is the main table's cell
 
@@ -543,4 +544,4 @@ def test_good_values_keep_their_types_and_defaults(tmp_path):
     assert plan.page == Path("docs/leaderboard.md") and plan.out == Path("docs/leaderboard")
     assert plan.scenarios == ("open", "fig7", "fig9", "corridor")
     assert plan.seeds == (101, 202, 303) and plan.record_every == 10
-    assert [m.key for m in plan.metrics] == [m.key for m in METRICS]
+    assert [m.key for m in plan.metrics] == list(EPISODE_METRICS)

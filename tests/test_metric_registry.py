@@ -1,12 +1,13 @@
 """The metric registry (swarm_env.registry): one table of per-state series and per-episode
-metrics, equal bit for bit to what the evaluation harness computed by hand before it."""
+metrics, equal bit for bit to what the evaluation harness computed by hand before it (that
+code is frozen below as the reference)."""
 
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import math
 import struct
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -28,8 +29,86 @@ from swarm_env.registry import (
     unregister_metric,
 )
 
-# The hand-written table this one replaces.
-harness: Any = importlib.import_module("training.evaluation.harness")
+# ---- the hand-written table and function this registry replaced (training/harness.py
+# before issue 24), frozen as the reference the registry must equal bit for bit.
+_HAND_WRITTEN_TABLE: tuple[tuple[str, str, str], ...] = (
+    ("episode_reward_per_robot", "episode reward per robot", "higher"),
+    ("final_mean_neighbors_at_du", "neighbours at d_u, final", "higher"),
+    ("time_mean_neighbors_at_du", "neighbours at d_u, time-mean", "higher"),
+    ("final_distance_matrix_error", "Distance-Matrix error, final", "lower"),
+    ("time_mean_distance_matrix_error", "Distance-Matrix error, time-mean", "lower"),
+    ("final_n_components", "swarms, final", "lower"),
+    ("final_one_swarm", "one swarm at the end (fraction of episodes)", "higher"),
+    ("max_n_components", "swarms, max", "lower"),
+    ("splits", "split events (lasting)", ""),
+    ("merges", "merge events (lasting)", ""),
+    ("raw_splits", "split events, raw", ""),
+    ("raw_merges", "merge events, raw", ""),
+    ("obstacle_contacts", "obstacle contacts (robot-steps)", "lower"),
+    ("robot_steps_inside_obstacle", "inside an obstacle (robot-steps)", "lower"),
+    ("min_pair_distance", "min pair distance", "higher"),
+    ("final_goal_progress", "goal progress, final (d_u)", "higher"),
+    ("final_arrival_fraction", "arrival fraction, final", "higher"),
+    ("reached_90pct_arrival", "episodes reaching 90% arrival", "higher"),
+    ("time_to_90pct_arrival_s", "time to 90% arrival (s)", "lower"),
+    # The field's standard measures of a flock (Olfati-Saber 2006; docs/metrics.md).
+    ("final_deviation_energy", "deviation energy / d_u², final", "lower"),
+    ("time_mean_deviation_energy", "deviation energy / d_u², time-mean", "lower"),
+    ("final_relative_connectivity", "relative connectivity, final", "higher"),
+    ("time_mean_relative_connectivity", "relative connectivity, time-mean", "higher"),
+    ("final_cohesion_radius", "cohesion radius, final (d_u)", ""),
+    ("time_mean_order_parameter", "order parameter, time-mean", "higher"),
+    ("time_mean_velocity_mismatch", "velocity mismatch, time-mean", "lower"),
+)
+
+
+def _finite_mean(values: Sequence[float]) -> float:
+    a = np.asarray(values, dtype=np.float64)
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if a.size else math.nan
+
+
+def _hand_written_episode_metrics(rec: EpisodeRecord) -> dict[str, float]:
+    """The harness's hand-written metrics before the registry (frozen here as the reference).
+
+    Final values are those of the last recorded state; time-means average the recorded
+    states after the reset (t >= 1; the start state is the same for every policy, so it is
+    left out), skipping states where the metric is undefined (NaN). The rest comes from
+    ``EpisodeRecord.summary`` (split/merge events, lasting and raw, min pair distance over
+    the episode, time to 90% arrival: the first recorded time with
+    ``arrival_fraction >= 0.9``, NaN if never).
+    """
+    s = rec.summary()
+    time_to = s["time_to_90pct_arrival_s"]
+    out: dict[str, float] = {
+        "episode_reward_per_robot": float(s["episode_reward_per_robot"]),
+        "final_mean_neighbors_at_du": float(s["final_mean_neighbors_at_du"]),
+        "time_mean_neighbors_at_du": _finite_mean(rec.mean_neighbors_at_du[1:]),
+        "final_distance_matrix_error": float(s["final_distance_matrix_error"]),
+        "time_mean_distance_matrix_error": _finite_mean(rec.distance_matrix_error[1:]),
+        "final_n_components": float(s["final_n_components"]),
+        "final_one_swarm": float(s["final_n_components"] == 1),
+        "max_n_components": float(s["max_n_components"]),
+        "splits": float(s["splits"]),
+        "merges": float(s["merges"]),
+        "raw_splits": float(s["raw_splits"]),
+        "raw_merges": float(s["raw_merges"]),
+        "obstacle_contacts": float(s["obstacle_contacts"]),
+        "robot_steps_inside_obstacle": float(s["robot_steps_inside_obstacle"]),
+        "min_pair_distance": float(s["min_pair_distance"]),
+        "final_goal_progress": float(s["final_goal_progress"]),
+        "final_arrival_fraction": float(s["final_arrival_fraction"]),
+        "reached_90pct_arrival": 0.0 if time_to is None else 1.0,
+        "time_to_90pct_arrival_s": math.nan if time_to is None else float(time_to),
+        "final_deviation_energy": float(s["final_deviation_energy"]),
+        "time_mean_deviation_energy": _finite_mean(rec.deviation_energy[1:]),
+        "final_relative_connectivity": float(s["final_relative_connectivity"]),
+        "time_mean_relative_connectivity": _finite_mean(rec.relative_connectivity[1:]),
+        "final_cohesion_radius": float(s["final_cohesion_radius"]),
+        "time_mean_order_parameter": _finite_mean(rec.order_parameter[1:]),
+        "time_mean_velocity_mismatch": _finite_mean(rec.velocity_mismatch[1:]),
+    }
+    return out
 
 
 def _zero(env: Any) -> Any:
@@ -62,7 +141,7 @@ def _bits(x: float) -> bytes:
 
 def test_episode_metrics_equal_the_harness_bit_for_bit(record: EpisodeRecord) -> None:
     mine = episode_metrics(record)
-    theirs = harness.episode_metrics(record)
+    theirs = _hand_written_episode_metrics(record)
     assert list(mine) == list(theirs)
     assert all(type(v) is float for v in mine.values())
     assert {k: _bits(v) for k, v in mine.items()} == {k: _bits(v) for k, v in theirs.items()}
@@ -82,14 +161,14 @@ def test_arrival_time_matches_the_harness_when_reached() -> None:
     assert episode_metrics(rec)["time_to_90pct_arrival_s"] == 2 * rec.dt
     assert episode_metrics(rec)["reached_90pct_arrival"] == 1.0
     assert _bits(episode_metrics(rec)["time_to_90pct_arrival_s"]) == _bits(
-        harness.episode_metrics(rec)["time_to_90pct_arrival_s"]
+        _hand_written_episode_metrics(rec)["time_to_90pct_arrival_s"]
     )
 
 
 def test_the_table_is_the_harness_table() -> None:
     rows = [(m.key, m.label, m.better) for m in EPISODE_METRICS.values()]
-    assert rows == [(m.key, m.label, m.better) for m in harness.METRICS]
-    assert tuple(EPISODE_METRICS) == harness.METRIC_KEYS
+    assert rows == list(_HAND_WRITTEN_TABLE)
+    assert tuple(EPISODE_METRICS) == tuple(k for k, _, _ in _HAND_WRITTEN_TABLE)
 
 
 def test_series_are_the_record_fields() -> None:

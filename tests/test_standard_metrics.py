@@ -13,6 +13,7 @@ from scipy.sparse import coo_matrix
 from swarm_env import flocking_v0
 from swarm_env import metrics as m
 from swarm_env.episode import run_episode
+from swarm_env.registry import EPISODE_METRICS
 from training.evaluation import harness
 from training.evaluation.specs import builtin_policy
 
@@ -255,14 +256,14 @@ def test_episode_record_and_harness_carry_the_standard_metrics():
     assert s["final_order_parameter"] == rec.order_parameter[-1]
     assert s["final_velocity_mismatch"] == rec.velocity_mismatch[-1]
     scores = harness.episode_metrics(rec)
-    assert tuple(scores) == harness.METRIC_KEYS
+    assert tuple(scores) == tuple(EPISODE_METRICS)
     assert scores["final_cohesion_radius"] == s["final_cohesion_radius"]
     assert scores["time_mean_deviation_energy"] == pytest.approx(np.mean(rec.deviation_energy[1:]))
     assert scores["time_mean_order_parameter"] == pytest.approx(np.mean(rec.order_parameter[1:]))
     assert scores["time_mean_velocity_mismatch"] == pytest.approx(
         np.mean(rec.velocity_mismatch[1:])
     )
-    better = {spec.key: spec.better for spec in harness.METRICS}
+    better = {spec.key: spec.better for spec in EPISODE_METRICS.values()}
     assert better["final_deviation_energy"] == "lower"
     assert better["final_relative_connectivity"] == "higher"
     assert better["time_mean_order_parameter"] == "higher"

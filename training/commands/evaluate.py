@@ -10,11 +10,11 @@ split by what it does:
 - ``training.evaluation.harness``: ``evaluate_policies``, the metrics, the bootstrap over evaluation
   seeds and the IQM across training seeds;
 - ``training.evaluation.report``: the tables, CSV/JSON files and plots (``write_outputs``);
-- this module: the command, and the public names of the three above.
+- this module: the command (flags, checks, ``main``).
 
-Python API::
+Python API (``training.evaluation`` re-exports the public names of the four)::
 
-    from training.commands.evaluate import evaluate_policies, builtin_policy
+    from training.evaluation import evaluate_policies, builtin_policy
     results = evaluate_policies(
         {"rules": builtin_policy("rules"), "zero": builtin_policy("zero")},
         scenarios=["open"], seeds=range(5), env_kwargs={"n_robots": 30, "max_cycles": 200},
@@ -53,7 +53,6 @@ from baselines.fanout import (
     check_mode,
     failure_text,
 )
-from baselines.simple import RandomPolicy, ZeroPolicy
 from swarm_env import flocking_v0
 from swarm_env.clitools import (
     CommandError,
@@ -68,119 +67,36 @@ from swarm_env.clitools import (
     positive_int,
     robustness_kwargs,
 )
-from swarm_env.episode import Policy, PolicyFactory
+from swarm_env.episode import PolicyFactory
 from swarm_env.params import ACTIVATIONS, FRAMES, NEIGHBORS_ALL, FlockingParams
 from swarm_env.scenarios import SCENARIOS, scenario_name
 from training.evaluation.aliases import (
-    PolicyArg,
-    PolicyPlan,
     plan_policies,
-    short_labels,
-    split_alias,
 )
 from training.evaluation.harness import (
-    AGGREGATE_METHOD,
-    CI_METHOD,
     DEFAULT_RESAMPLES,
     DEFAULT_SEEDS,
-    METRIC_KEYS,
-    METRICS,
-    EvaluationResults,
-    MetricSpec,
-    MetricSummary,
     PolicyFileChanged,
     SpecFactory,
-    bootstrap_ci,
-    episode_metrics,
     evaluate_policies,
-    iqm,
-    iqm_ci,
     require_rliable,
 )
 from training.evaluation.report import (
     TB_REWARD_TAG,
-    format_markdown,
     format_text,
     output_names,
-    plot_fig8,
     plot_learning_curves,
-    plot_metrics,
     read_learning_curves,
-    seed_table_rows,
     source_commit,
-    table_rows,
-    write_csv,
     write_outputs,
 )
 from training.evaluation.specs import (
     BUILTIN_POLICIES,
     MODEL_PREFIX,
-    OBSERVATION_KEYS,
     RULES_PREFIX,
-    CheckedPolicy,
     PolicyError,
-    SB3Policy,
-    builtin_policy,
     checked_factory,
-    model_policy,
-    observation_mismatch,
-    policy_from_spec,
-    read_run_config,
-    resolve_model_path,
 )
-
-__all__ = [
-    "AGGREGATE_METHOD",
-    "BUILTIN_POLICIES",
-    "CI_METHOD",
-    "DEFAULT_RESAMPLES",
-    "DEFAULT_SEEDS",
-    "METRICS",
-    "METRIC_KEYS",
-    "MODEL_PREFIX",
-    "OBSERVATION_KEYS",
-    "TB_REWARD_TAG",
-    "CheckedPolicy",
-    "EvaluationResults",
-    "MetricSpec",
-    "MetricSummary",
-    "Policy",
-    "PolicyArg",
-    "PolicyError",
-    "PolicyFactory",
-    "PolicyPlan",
-    "RandomPolicy",
-    "SB3Policy",
-    "SpecFactory",
-    "ZeroPolicy",
-    "bootstrap_ci",
-    "build_parser",
-    "builtin_policy",
-    "checked_factory",
-    "episode_metrics",
-    "evaluate_policies",
-    "format_markdown",
-    "format_text",
-    "iqm",
-    "iqm_ci",
-    "main",
-    "model_policy",
-    "observation_mismatch",
-    "plan_policies",
-    "plot_fig8",
-    "plot_learning_curves",
-    "plot_metrics",
-    "policy_from_spec",
-    "read_learning_curves",
-    "read_run_config",
-    "resolve_model_path",
-    "seed_table_rows",
-    "short_labels",
-    "split_alias",
-    "table_rows",
-    "write_csv",
-    "write_outputs",
-]
 
 ENV_OPTIONS = ("sensing_radius", "activation", "frame", "n_neighbors", "n_lidar_rays")
 """The env parameters the command passes on when given (the rest are the env defaults)."""

@@ -6,7 +6,8 @@ Every policy is run through the PettingZoo API only, ``env.reset(seed=...)`` and
 ``env.unwrapped.metrics()`` (definitions in ``swarm_env.metrics`` and docs/environment.md).
 
 Each (policy, scenario) is run over the same evaluation seeds, so every policy meets the
-same start positions. Each per-episode metric (``METRICS``) is summarised over the
+same start positions. Each per-episode metric (``swarm_env.registry.EPISODE_METRICS``, read
+when the evaluation runs, so a metric registered at run time is in it) is summarised over the
 evaluation seeds as a mean with a 95% percentile-bootstrap confidence interval
 (``bootstrap_ci``: ``scipy.stats.bootstrap``, 10,000 resamples drawn by a seeded
 generator, so the interval is reproducible).
@@ -39,6 +40,7 @@ from baselines.fanout import TaskError, check_mode, fan_out
 from swarm_env.checks import as_float, as_int
 from swarm_env.episode import EpisodeRecord, Policy, PolicyFactory, run_episode, to_jsonable
 from swarm_env.params import FlockingParams
+from swarm_env.registry import EPISODE_METRICS, EpisodeMetric, episode_metrics
 from swarm_env.scenarios import scenario_name
 from training.evaluation.specs import (
     PolicyError,
@@ -54,46 +56,6 @@ AGGREGATE_METHOD = (
 )
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)
 DEFAULT_RESAMPLES = 10_000
-
-
-class MetricSpec(NamedTuple):
-    """One reported per-episode metric."""
-
-    key: str
-    label: str
-    better: str  # "higher", "lower" or "" (neither): shown as an arrow in the tables
-
-
-METRICS: tuple[MetricSpec, ...] = (
-    MetricSpec("episode_reward_per_robot", "episode reward per robot", "higher"),
-    MetricSpec("final_mean_neighbors_at_du", "neighbours at d_u, final", "higher"),
-    MetricSpec("time_mean_neighbors_at_du", "neighbours at d_u, time-mean", "higher"),
-    MetricSpec("final_distance_matrix_error", "Distance-Matrix error, final", "lower"),
-    MetricSpec("time_mean_distance_matrix_error", "Distance-Matrix error, time-mean", "lower"),
-    MetricSpec("final_n_components", "swarms, final", "lower"),
-    MetricSpec("final_one_swarm", "one swarm at the end (fraction of episodes)", "higher"),
-    MetricSpec("max_n_components", "swarms, max", "lower"),
-    MetricSpec("splits", "split events (lasting)", ""),
-    MetricSpec("merges", "merge events (lasting)", ""),
-    MetricSpec("raw_splits", "split events, raw", ""),
-    MetricSpec("raw_merges", "merge events, raw", ""),
-    MetricSpec("obstacle_contacts", "obstacle contacts (robot-steps)", "lower"),
-    MetricSpec("robot_steps_inside_obstacle", "inside an obstacle (robot-steps)", "lower"),
-    MetricSpec("min_pair_distance", "min pair distance", "higher"),
-    MetricSpec("final_goal_progress", "goal progress, final (d_u)", "higher"),
-    MetricSpec("final_arrival_fraction", "arrival fraction, final", "higher"),
-    MetricSpec("reached_90pct_arrival", "episodes reaching 90% arrival", "higher"),
-    MetricSpec("time_to_90pct_arrival_s", "time to 90% arrival (s)", "lower"),
-    # The field's standard measures of a flock (Olfati-Saber 2006; docs/metrics.md).
-    MetricSpec("final_deviation_energy", "deviation energy / d_u², final", "lower"),
-    MetricSpec("time_mean_deviation_energy", "deviation energy / d_u², time-mean", "lower"),
-    MetricSpec("final_relative_connectivity", "relative connectivity, final", "higher"),
-    MetricSpec("time_mean_relative_connectivity", "relative connectivity, time-mean", "higher"),
-    MetricSpec("final_cohesion_radius", "cohesion radius, final (d_u)", ""),
-    MetricSpec("time_mean_order_parameter", "order parameter, time-mean", "higher"),
-    MetricSpec("time_mean_velocity_mismatch", "velocity mismatch, time-mean", "lower"),
-)
-METRIC_KEYS: tuple[str, ...] = tuple(m.key for m in METRICS)
 
 
 # ---- confidence intervals -------------------------------------------------------------------
@@ -267,56 +229,6 @@ def _stratified_interval(
     return ci[0], ci[1]
 
 
-# ---- per-episode metrics --------------------------------------------------------------------
-def _finite_mean(values: Sequence[float]) -> float:
-    a = np.asarray(values, dtype=np.float64)
-    a = a[np.isfinite(a)]
-    return float(a.mean()) if a.size else math.nan
-
-
-def episode_metrics(rec: EpisodeRecord) -> dict[str, float]:
-    """The scalar metrics of one recorded episode (the keys of ``METRICS``).
-
-    Final values are those of the last recorded state; time-means average the recorded
-    states after the reset (t >= 1; the start state is the same for every policy, so it is
-    left out), skipping states where the metric is undefined (NaN). The rest comes from
-    ``EpisodeRecord.summary`` (split/merge events, lasting and raw, min pair distance over
-    the episode, time to 90% arrival: the first recorded time with
-    ``arrival_fraction >= 0.9``, NaN if never).
-    """
-    s = rec.summary()
-    time_to = s["time_to_90pct_arrival_s"]
-    out: dict[str, float] = {
-        "episode_reward_per_robot": float(s["episode_reward_per_robot"]),
-        "final_mean_neighbors_at_du": float(s["final_mean_neighbors_at_du"]),
-        "time_mean_neighbors_at_du": _finite_mean(rec.mean_neighbors_at_du[1:]),
-        "final_distance_matrix_error": float(s["final_distance_matrix_error"]),
-        "time_mean_distance_matrix_error": _finite_mean(rec.distance_matrix_error[1:]),
-        "final_n_components": float(s["final_n_components"]),
-        "final_one_swarm": float(s["final_n_components"] == 1),
-        "max_n_components": float(s["max_n_components"]),
-        "splits": float(s["splits"]),
-        "merges": float(s["merges"]),
-        "raw_splits": float(s["raw_splits"]),
-        "raw_merges": float(s["raw_merges"]),
-        "obstacle_contacts": float(s["obstacle_contacts"]),
-        "robot_steps_inside_obstacle": float(s["robot_steps_inside_obstacle"]),
-        "min_pair_distance": float(s["min_pair_distance"]),
-        "final_goal_progress": float(s["final_goal_progress"]),
-        "final_arrival_fraction": float(s["final_arrival_fraction"]),
-        "reached_90pct_arrival": 0.0 if time_to is None else 1.0,
-        "time_to_90pct_arrival_s": math.nan if time_to is None else float(time_to),
-        "final_deviation_energy": float(s["final_deviation_energy"]),
-        "time_mean_deviation_energy": _finite_mean(rec.deviation_energy[1:]),
-        "final_relative_connectivity": float(s["final_relative_connectivity"]),
-        "time_mean_relative_connectivity": _finite_mean(rec.relative_connectivity[1:]),
-        "final_cohesion_radius": float(s["final_cohesion_radius"]),
-        "time_mean_order_parameter": _finite_mean(rec.order_parameter[1:]),
-        "time_mean_velocity_mismatch": _finite_mean(rec.velocity_mismatch[1:]),
-    }
-    return out
-
-
 # ---- the harness ------------------------------------------------------------------------------
 @dataclass
 class EvaluationResults:
@@ -336,6 +248,9 @@ class EvaluationResults:
             seed's mean (``summary``), with its stratified bootstrap CI (``iqm_ci``).
         aggregate_ci: how those intervals were computed.
         labels: policy or method -> its label in the plots (default: its name).
+        metrics: the per-episode metrics measured, in table order: those of
+            ``EPISODE_METRICS`` when the results were made (a metric registered later is
+            not in them).
     """
 
     policies: list[str]
@@ -350,6 +265,9 @@ class EvaluationResults:
     aggregate: dict[tuple[str, str, str], MetricSummary] = field(default_factory=dict)
     aggregate_ci: dict[str, Any] = field(default_factory=dict)
     labels: dict[str, str] = field(default_factory=dict)
+    metrics: tuple[EpisodeMetric, ...] = field(
+        default_factory=lambda: tuple(EPISODE_METRICS.values())
+    )
 
     def get(self, policy: str, scenario: str, metric: str) -> MetricSummary:
         """The summary of one metric on one scenario: of a policy (mean and CI over the
@@ -420,7 +338,7 @@ class EvaluationResults:
             "seeds": self.seeds,
             "env_kwargs": {k: v for k, v in self.env_kwargs.items() if _jsonable(v)},
             "ci": self.ci,
-            "metrics": {m.key: {"label": m.label, "better": m.better} for m in METRICS},
+            "metrics": {m.key: {"label": m.label, "better": m.better} for m in self.metrics},
             "summary": self.summary_rows(),
             "episodes": self.episodes,
         }
@@ -766,7 +684,7 @@ def summarise(
             rows = [
                 r for r in results.episodes if r["policy"] == name and r["scenario"] == scenario
             ]
-            for key in METRIC_KEYS:
+            for key in (m.key for m in results.metrics):
                 results.summary[(name, scenario, key)] = bootstrap_ci(
                     [r[key] for r in rows],
                     confidence=confidence,
@@ -781,7 +699,7 @@ def summarise_methods(
     """Fill ``results.aggregate``: per (method, scenario, metric) the IQM across the
     method's training seeds of each seed's mean over the evaluation seeds, with the
     stratified bootstrap CI (``iqm_ci``; scenarios x metrics are its tasks)."""
-    tasks = [(s, m) for s in results.scenarios for m in METRIC_KEYS]
+    tasks = [(s, m.key) for s in results.scenarios for m in results.metrics]
     for method, members in results.methods.items():
         scores = [[results.summary[(p, s, m)].mean for s, m in tasks] for p in members]
         summaries = iqm_ci(scores, confidence=confidence, n_resamples=n_resamples, seed=ci_seed)

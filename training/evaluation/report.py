@@ -19,9 +19,10 @@ import numpy as np
 
 from baselines.plots import plot_neighbor_counts
 from swarm_env.episode import EpisodeRecord, write_json
+from swarm_env.registry import EpisodeMetric
 from swarm_env.render import save_figure
 from swarm_env.tables import format_interval
-from training.evaluation.harness import METRICS, EvaluationResults, MetricSpec, MetricSummary
+from training.evaluation.harness import EvaluationResults, MetricSummary
 
 TB_REWARD_TAG = "rollout/ep_rew_mean"
 
@@ -31,7 +32,7 @@ def _cell(v: MetricSummary) -> str:
     return format_interval(v.mean, v.low, v.high, v.n)
 
 
-def _metric_label(m: MetricSpec, n_seeds: int, n: set[int]) -> str:
+def _metric_label(m: EpisodeMetric, n_seeds: int, n: set[int]) -> str:
     arrow = {"higher": " ↑", "lower": " ↓"}.get(m.better, "")
     label = m.label + arrow
     if n and n != {n_seeds}:  # some episodes had no value: say over how many
@@ -54,7 +55,7 @@ def table_rows(results: EvaluationResults, scenario: str) -> tuple[list[str], li
     columns = results.columns
     header = ["metric", *(column_header(results, c) for c in columns)]
     rows = []
-    for m in METRICS:
+    for m in results.metrics:
         cells, ns = [], set()
         for c in columns:
             v = results.get(c, scenario, m.key)
@@ -78,7 +79,7 @@ def seed_table_rows(
     members = results.methods[method]
     header = ["metric", *members]
     rows = []
-    for m in METRICS:
+    for m in results.metrics:
         values = [results.summary[(p, scenario, m.key)] for p in members]
         label = _metric_label(m, len(results.seeds), {v.n for v in values})
         rows.append([label, *(_cell(v) for v in values)])
@@ -283,7 +284,7 @@ def plot_metrics(results: EvaluationResults, out: Path) -> list[Path]:
 
     paths = []
     n_cols = 5
-    n_rows = math.ceil(len(METRICS) / n_cols)
+    n_rows = math.ceil(len(results.metrics) / n_cols)
     columns = results.columns
     x = np.arange(len(columns))
     ticks = [tick_label(results.label(c)) for c in columns]
@@ -299,7 +300,7 @@ def plot_metrics(results: EvaluationResults, out: Path) -> list[Path]:
             ),
             squeeze=False,
         )
-        for ax, m in zip(axes.flat, METRICS):
+        for ax, m in zip(axes.flat, results.metrics):
             values = [results.get(c, scenario, m.key) for c in columns]
             if all(v.n == 0 for v in values):  # e.g. no episode reached 90% arrival
                 ax.text(0.5, 0.5, "no values", ha="center", va="center", transform=ax.transAxes)
@@ -322,7 +323,7 @@ def plot_metrics(results: EvaluationResults, out: Path) -> list[Path]:
             ax.set_xticks(x, ticks, fontsize=7)
             ax.set_xlim(-0.6, len(columns) - 0.4)
             ax.grid(alpha=0.3, axis="y")
-        for ax in list(axes.flat)[len(METRICS) :]:
+        for ax in list(axes.flat)[len(results.metrics) :]:
             ax.set_visible(False)
         fig.suptitle(_plot_note(results, scenario), fontsize=10)
         fig.tight_layout()

@@ -74,7 +74,6 @@ from training.leaderboard.page import (
 from training.leaderboard.plan import (
     CLAIM_METRICS,
     EPISODES_FILE,
-    METRIC_BY_KEY,
     Axis,
     Check,
     Claim,
@@ -89,7 +88,6 @@ from training.leaderboard.plan import (
 __all__ = [
     "CLAIM_METRICS",
     "EPISODES_FILE",
-    "METRIC_BY_KEY",
     "NEWLINE",
     "Axis",
     "Check",

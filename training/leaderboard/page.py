@@ -10,11 +10,10 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env.registry import EPISODE_METRICS, EpisodeMetric, finite_mean
 from swarm_env.tables import format_interval, format_number
 from training.evaluation.harness import (
-    MetricSpec,
     MetricSummary,
-    _finite_mean,
     bootstrap_ci,
     iqm_ci,
 )
@@ -22,7 +21,6 @@ from training.leaderboard.episodes import episode_key
 from training.leaderboard.plan import (
     CLAIM_METRICS,
     EPISODES_FILE,
-    METRIC_BY_KEY,
     Axis,
     Claim,
     Controller,
@@ -38,7 +36,7 @@ def score(
     env: Mapping[str, Any],
     seeds: Sequence[int],
     episodes: Mapping[str, Mapping[str, Any]],
-    metrics: Sequence[MetricSpec],
+    metrics: Sequence[EpisodeMetric],
 ) -> dict[str, MetricSummary] | None:
     """The controller's score on one cell, per metric: mean [bootstrap CI] over the seeds of
     one policy, or the IQM [stratified bootstrap CI] across a method's training seeds of each
@@ -57,7 +55,7 @@ def score(
 
     if not controller.is_method:
         return {m.key: bootstrap_ci(values(controller.specs[0], m.key), seed=0) for m in metrics}
-    scores = [[_finite_mean(values(spec, m.key)) for m in metrics] for spec in controller.specs]
+    scores = [[finite_mean(values(spec, m.key)) for m in metrics] for spec in controller.specs]
     return dict(zip((m.key for m in metrics), iqm_ci(scores, seed=0), strict=True))
 
 
@@ -67,11 +65,11 @@ def cell_text(v: MetricSummary) -> str:
     return format_interval(v.mean, v.low, v.high, v.n)
 
 
-def _arrow(m: MetricSpec) -> str:
+def _arrow(m: EpisodeMetric) -> str:
     return {"higher": " ↑", "lower": " ↓"}.get(m.better, "")
 
 
-def best_rows(values: Sequence[MetricSummary], m: MetricSpec) -> set[int]:
+def best_rows(values: Sequence[MetricSummary], m: EpisodeMetric) -> set[int]:
     """The rows holding the best mean of a column (all ties), none if neither is better."""
     finite = [(i, v.mean) for i, v in enumerate(values) if math.isfinite(v.mean)]
     if not m.better or not finite:
@@ -113,7 +111,7 @@ def curve(
     axis: Axis,
     controller: Controller,
     episodes: Mapping[str, Any],
-    metrics: Sequence[MetricSpec] | None = None,
+    metrics: Sequence[EpisodeMetric] | None = None,
 ) -> list[dict[str, MetricSummary] | None]:
     """The controller's ``metrics`` (default: the plan's curve metrics) at each level of
     ``axis`` (``None``: not run yet)."""
@@ -200,7 +198,7 @@ def judge_claim(
     """
     axis = _axis(plan, claim.option)
     controller = next(c for c in plan.controllers if c.name == claim.controller)
-    keys = [METRIC_BY_KEY[k] for k in CLAIM_METRICS]
+    keys = [EPISODE_METRICS[k] for k in CLAIM_METRICS]
     points = curve(plan, axis, controller, episodes, keys)
     if any(p is None for p in points):
         return None, [f"{sum(p is None for p in points)} of {len(points)} levels not run yet"]

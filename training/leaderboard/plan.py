@@ -25,14 +25,10 @@ from swarm_env.checks import (
     is_real,
 )
 from swarm_env.params import FlockingParams
+from swarm_env.registry import EPISODE_METRICS, EpisodeMetric
 from swarm_env.scenarios import SCENARIOS
-from training.evaluation.harness import (
-    METRICS,
-    MetricSpec,
-)
 
 EPISODES_FILE = "episodes.jsonl"
-METRIC_BY_KEY = {m.key: m for m in METRICS}
 # What judge_claim reads from the rows, with or without these in the plan's metrics.
 CLAIM_METRICS = ("final_distance_matrix_error", "final_one_swarm", "robot_steps_inside_obstacle")
 # Env keywords a robustness curve may sweep: those of FlockingParams that are numbers or
@@ -110,8 +106,8 @@ class Plan:
     seeds: tuple[int, ...]
     env: dict[str, Any]
     record_every: int
-    metrics: tuple[MetricSpec, ...]
-    curve_metrics: tuple[MetricSpec, ...]
+    metrics: tuple[EpisodeMetric, ...]
+    curve_metrics: tuple[EpisodeMetric, ...]
     axes: tuple[Axis, ...] = ()
     claims: tuple[Claim, ...] = ()
 
@@ -152,12 +148,19 @@ def _seeds(name: str, value: object) -> tuple[int, ...]:
     return tuple(as_list(name, value, seed, unique=True, allowed="a non-empty list of ints >= 0"))
 
 
-def _metrics(name: str, value: object) -> tuple[MetricSpec, ...]:
+def _metrics(name: str, value: object) -> tuple[EpisodeMetric, ...]:
+    """Keys of ``swarm_env.registry.EPISODE_METRICS`` (as registered when the plan is read)."""
+
     def metric(name: str, value: object) -> str:
-        return as_known(name, value, METRIC_BY_KEY, noun="metric")
+        return as_known(name, value, EPISODE_METRICS, noun="metric")
 
     keys = as_list(name, value, metric, unique=True, allowed="a non-empty list of metric keys")
-    return tuple(METRIC_BY_KEY[k] for k in keys)
+    return tuple(EPISODE_METRICS[k] for k in keys)
+
+
+def _all_metrics() -> list[str]:
+    """The default of ``metrics``: every registered per-episode metric, in table order."""
+    return list(EPISODE_METRICS)
 
 
 def _env(name: str, value: object) -> dict[str, Any]:
@@ -199,7 +202,7 @@ _PLAN_KEYS: dict[str, tuple[Check, Any]] = {
     "scenarios": (_scenarios, ["open", "fig7", "fig9", "corridor"]),
     "seeds": (_seeds, [101, 202, 303]),
     "record_every": (functools.partial(as_int, ge=1), 10),
-    "metrics": (_metrics, [m.key for m in METRICS]),
+    "metrics": (_metrics, _all_metrics),
     "curve_metrics": (
         _metrics,
         ["final_distance_matrix_error", "final_one_swarm", "final_goal_progress"],
@@ -235,7 +238,8 @@ def _read(
     where: str, table: object, keys: Mapping[str, tuple[Check, Any]], tables: Sequence[str] = ()
 ) -> dict[str, Any]:
     """Every key of ``keys`` from ``table``, checked (a default is checked too, None stays
-    None), or ValueError naming ``where`` and the key; ``tables`` are read elsewhere."""
+    None; a callable default is called when the table is read), or ValueError naming
+    ``where`` and the key; ``tables`` are read elsewhere."""
     if not isinstance(table, dict):
         fail(where, "a table", table)
     check_known(where, table, [*keys, *tables])
@@ -243,7 +247,7 @@ def _read(
     for key, (check, default) in keys.items():
         if key not in table and default is _REQUIRED:
             raise ValueError(f"{where}: {key} is missing")
-        value = table.get(key, default)
+        value = table.get(key, default() if callable(default) else default)
         out[key] = None if value is None else check(f"{where}: {key}", value)
     return out
 
