@@ -135,10 +135,11 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         epilog=(
             "policies: "
-            + "; ".join(f"{k}: {v}" for k, v in BUILTIN_POLICIES.items())
+            + "; ".join(f"{k}: {v.description}" for k, v in BUILTIN_POLICIES.items())
             + f"; {RULES_PREFIX}READING: the rules under a named reading of baselines.READINGS"
-            + "; olfati-saber:KEY=VALUE,... / reynolds:KEY=VALUE,...: a comparator with "
-            "parameters set (docs/comparators.md)"
+            + "; "
+            + " / ".join(f"{k}:KEY=VALUE,..." for k, v in BUILTIN_POLICIES.items() if v.tunable)
+            + ": a comparator with parameters set (docs/comparators.md)"
             + f"; {MODEL_PREFIX}PATH or PATH.zip: a saved SB3 model (or a run folder with "
             "model.zip); NAME=POLICY: the same, named NAME in tables and plots; one NAME for "
             "several models: the training seeds of one method. --jobs N: N local processes; "

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from baselines.base import PolicyError
-from baselines.simple import RandomPolicy, ZeroPolicy
+from baselines.registry import POLICIES
 from swarm_env.checks import did_you_mean
 from swarm_env.episode import Policy, PolicyFactory
 from swarm_env.params import FlockingParams
@@ -48,25 +48,11 @@ from training.runs.folder import (
 )
 from training.sb3.policy import SB3Policy, load_sb3_model
 
-BUILTIN_POLICIES: dict[str, str] = {
-    "rules": "the paper's rule controller (baselines.LeeChongPolicy)",
-    "olfati-saber": "Olfati-Saber 2006 flocking, alpha-lattice + lidar beta-agents + "
-    "gamma along G (baselines.OlfatiSaberPolicy)",
-    "reynolds": "Reynolds boids: separation, cohesion, goal steering, lidar avoidance "
-    "(baselines.ReynoldsPolicy)",
-    "goal": "straight along G at full speed (baselines.GoToGoalPolicy)",
-    "random": "uniform random actions in [-1, 1]^2, seeded per episode",
-    "zero": "every robot stays put (action (0, 0))",
-}
+BUILTIN_POLICIES = POLICIES
+"""The policies a spec names with no prefix: ``baselines.registry.POLICIES`` (name -> entry)."""
 MODEL_PREFIX = "model:"
 RULES_PREFIX = "rules:"
 RLLIB_PREFIX = "rllib:"
-# The comparators that take parameters on the command line, NAME:KEY=VALUE,...
-# (e.g. ``olfati-saber:c1_gamma=2,kappa=1.3``): spec name -> class name in ``baselines``.
-TUNABLE_POLICIES: dict[str, str] = {
-    "olfati-saber": "OlfatiSaberPolicy",
-    "reynolds": "ReynoldsPolicy",
-}
 # A run folder's states (``status.json``) that leave no model.zip, as a message says them.
 UNFINISHED = {
     "interrupted": "was interrupted at {t} timesteps",
@@ -75,34 +61,13 @@ UNFINISHED = {
 }
 
 
-def _rules_factory(env: Any) -> Policy:
-    from baselines import LeeChongPolicy
-
-    return LeeChongPolicy(env)
-
-
-def _comparator_factory(name: str, **kwargs: float) -> PolicyFactory:
-    """The factory of a classical comparator of ``baselines.comparators`` by class name,
-    with keyword parameters."""
-
-    def factory(env: Any) -> Policy:
-        import baselines
-
-        policy: Policy = getattr(baselines, name)(env, **kwargs)
-        return policy
-
-    return factory
-
-
 def tuned_policy(spec: str) -> PolicyFactory:
-    """The factory of ``NAME:KEY=VALUE,...`` for a comparator of ``TUNABLE_POLICIES``: its
+    """The factory of ``NAME:KEY=VALUE,...`` for a tunable policy of ``POLICIES``: its
     parameters (numbers) set to the values given. A malformed spec, an unknown parameter,
     one given twice or a bad value is a ``ValueError`` naming it, found here (the policy is
     built once on the default env parameters)."""
-    import baselines
-
     name, _, text = spec.partition(":")
-    cls = getattr(baselines, TUNABLE_POLICIES[name])
+    entry = POLICIES[name]
     kwargs: dict[str, float] = {}
     for item in text.split(","):
         key, sep, value = item.partition("=")
@@ -113,7 +78,7 @@ def tuned_policy(spec: str) -> PolicyFactory:
         if not sep or not key.strip() or not math.isfinite(number):
             raise ValueError(
                 f"policy {spec!r}: give {name}:KEY=VALUE,... with numbers, got {item!r}; "
-                f"the parameters are {', '.join(cls.DEFAULTS)}"
+                f"the parameters are {', '.join(entry.cls.DEFAULTS)}"  # type: ignore[attr-defined]
             )
         if key.strip() in kwargs:  # the last one would win silently
             raise ValueError(
@@ -121,26 +86,18 @@ def tuned_policy(spec: str) -> PolicyFactory:
             )
         kwargs[key.strip()] = number
     try:
-        cls(params=FlockingParams(), **kwargs)
+        entry.cls(params=FlockingParams(), **kwargs)
     except ValueError as e:
         raise ValueError(f"policy {spec!r}: {e}") from None
-    return _comparator_factory(cls.__name__, **kwargs)
+    return entry.factory(**kwargs)
 
 
 def builtin_policy(name: str) -> PolicyFactory:
-    """The factory of a built-in policy: ``"rules"``, ``"olfati-saber"``, ``"reynolds"``,
-    ``"goal"``, ``"random"`` or ``"zero"``."""
-    factories: dict[str, PolicyFactory] = {
-        "rules": _rules_factory,
-        "olfati-saber": _comparator_factory("OlfatiSaberPolicy"),
-        "reynolds": _comparator_factory("ReynoldsPolicy"),
-        "goal": _comparator_factory("GoToGoalPolicy"),
-        "random": RandomPolicy,
-        "zero": ZeroPolicy,
-    }
-    if name not in factories:
-        raise ValueError(f"unknown built-in policy {name!r}; known: {sorted(factories)}")
-    return factories[name]
+    """The factory of a policy of ``POLICIES`` (``"rules"``, ``"olfati-saber"``,
+    ``"reynolds"``, ``"goal"``, ``"random"``, ``"zero"``, and any registered since)."""
+    if name not in POLICIES:
+        raise ValueError(f"unknown built-in policy {name!r}; known: {sorted(POLICIES)}")
+    return POLICIES[name].factory()
 
 
 def resolve_model_path(spec: str) -> Path:
@@ -407,6 +364,11 @@ def reading_policy(reading: str) -> PolicyFactory:
     return functools.partial(LeeChongPolicy, reading=reading)
 
 
+def _tunable() -> list[str]:
+    """The names of the policies of ``POLICIES`` that take ``NAME:KEY=VALUE,...``."""
+    return [name for name, entry in POLICIES.items() if entry.tunable]
+
+
 def policy_from_spec(spec: str) -> PolicyFactory:
     """The factory of a policy named on the command line: a built-in name,
     ``rules:READING``, ``olfati-saber:KEY=VALUE,...``, ``reynolds:KEY=VALUE,...``,
@@ -416,15 +378,16 @@ def policy_from_spec(spec: str) -> PolicyFactory:
         return builtin_policy(spec)
     if spec.startswith(RULES_PREFIX):
         return reading_policy(spec[len(RULES_PREFIX) :])
-    if spec.partition(":")[0] in TUNABLE_POLICIES:
+    if spec.partition(":")[0] in _tunable():
         return tuned_policy(spec)
     if spec.startswith(RLLIB_PREFIX):
         return rllib_policy(spec)
     if spec.startswith(MODEL_PREFIX) or spec.endswith(".zip"):
         return model_policy(spec)
+    tuned = "".join(f"'{name}:KEY=VALUE,...', " for name in _tunable())
     raise ValueError(
         f"unknown policy {spec!r}; use one of {sorted(BUILTIN_POLICIES)}, "
-        f"'{RULES_PREFIX}READING', 'olfati-saber:KEY=VALUE,...', 'reynolds:KEY=VALUE,...', "
+        f"'{RULES_PREFIX}READING', {tuned}"
         f"'{MODEL_PREFIX}PATH', a path ending in .zip or '{RLLIB_PREFIX}PATH'"
     )
 
@@ -479,7 +442,7 @@ def policy_name(spec: str) -> str:
     if spec.startswith(RULES_PREFIX):
         reading_policy(spec[len(RULES_PREFIX) :])  # refuses an unknown reading
         return f"rules-{spec[len(RULES_PREFIX) :]}"
-    if spec.partition(":")[0] in TUNABLE_POLICIES:
+    if spec.partition(":")[0] in _tunable():
         tuned_policy(spec)  # refuses a bad parameter
         name, _, text = spec.partition(":")
         text = text.replace("=", "-").replace(",", "_")
