@@ -103,6 +103,15 @@ def build_parser() -> argparse.ArgumentParser:
             "status.json)."
         ),
     )
+    _add_run_flags(p)
+    _add_config_flags(p)
+    _add_backend_flags(p)
+    p.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
+    return p
+
+
+def _add_run_flags(p: argparse.ArgumentParser) -> None:
+    """What to train from: the config, its overrides, a checkpoint, the seeds."""
     p.add_argument("--config", type=Path, help="a TOML config (see configs/*.toml)")
     p.add_argument(
         "--set",
@@ -120,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
         "rllib_<T>_steps): in place if its run was interrupted there, else as a new run "
         "<run>_from<T> beside it",
     )
-    p.add_argument("--seed", type=nonnegative_int)
+    p.add_argument("--seed", type=nonnegative_int, help="the run's seed (default 0)")
     p.add_argument(
         "--seeds",
         nargs="+",
@@ -134,23 +143,31 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="J",
         help="with --seeds: run up to J seeds at once, each in its own process (default 1)",
     )
-    p.add_argument("--total-timesteps", type=positive_int)
-    p.add_argument("--n-worlds", type=positive_int)
+
+
+def _add_config_flags(p: argparse.ArgumentParser) -> None:
+    """Shortcuts for one config key each (``FLAG_KEYS``)."""
+    p.add_argument("--total-timesteps", type=positive_int, help="robot-steps to train to")
+    p.add_argument("--n-worlds", type=positive_int, help="worlds stepped side by side")
     p.add_argument("--scenario", help="open, fig7, fig9 or corridor")
-    p.add_argument("--n-robots", type=positive_int)
-    p.add_argument("--max-cycles", type=positive_int)
+    p.add_argument("--n-robots", type=positive_int, help="robots per world")
+    p.add_argument("--max-cycles", type=positive_int, help="steps per episode")
     p.add_argument("--checkpoint-every", type=nonnegative_int, help="timesteps; 0 = no checkpoints")
-    p.add_argument("--output-dir")
-    p.add_argument("--run-name")
+    p.add_argument("--output-dir", help="the folder of the run folders (default runs)")
+    p.add_argument("--run-name", help="the run folder's name (default SCENARIO_nN_sSEED)")
     p.add_argument(
         "--overwrite",
         action="store_true",
         help="write into an existing run folder, removing its previous run's files "
         "(default: a new folder NAME_2, NAME_3 ...)",
     )
-    p.add_argument("--torch-threads", type=positive_int)
-    p.add_argument("--no-progress-bar", action="store_true")
-    p.add_argument("--verbose", type=int, choices=(0, 1, 2))
+    p.add_argument("--torch-threads", type=positive_int, help="torch threads (default 1)")
+    p.add_argument("--no-progress-bar", action="store_true", help="no tqdm bar")
+    p.add_argument("--verbose", type=int, choices=(0, 1, 2), help="SB3's verbosity")
+
+
+def _add_backend_flags(p: argparse.ArgumentParser) -> None:
+    """The backend and the flags of the RLlib backend (``RLLIB_FLAGS``)."""
     p.add_argument(
         "--backend",
         choices=tuple(BACKENDS),
@@ -175,8 +192,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="rllib: the Ray cluster to run on (ray start --head prints it; default: a "
         "local Ray started for the run)",
     )
-    p.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
-    return p
 
 
 FLAG_KEYS = {

@@ -634,7 +634,6 @@ def run_episodes(
     plan: EvaluationPlan,
     policies: Mapping[str, PolicyFactory],
     results: EvaluationResults,
-    *,
     record_every: int,
     progress: bool,
     jobs: int = 1,
@@ -707,6 +706,37 @@ def summarise_methods(
             results.aggregate[(method, s, m)] = v
 
 
+def _empty_results(
+    plan: EvaluationPlan, confidence: float, n_resamples: int, ci_seed: int
+) -> EvaluationResults:
+    """The results of ``plan`` before any episode: what runs, and how its intervals are
+    computed (over evaluation seeds, and across training seeds when there are methods)."""
+    results = EvaluationResults(
+        plan.names,
+        plan.scenarios,
+        plan.seeds,
+        plan.env_kwargs,
+        methods=plan.methods,
+        labels=plan.labels,
+    )
+    results.ci = {
+        "method": CI_METHOD,
+        "confidence": confidence,
+        "n_resamples": n_resamples,
+        "seed": ci_seed,
+        "quantiles": "scipy.stats.bootstrap(method='percentile')",
+    }
+    if plan.methods:
+        results.aggregate_ci = {
+            "method": AGGREGATE_METHOD,
+            "confidence": confidence,
+            "n_resamples": n_resamples,
+            "seed": ci_seed,
+            "quantiles": "rliable.library.get_interval_estimates(method='percentile')",
+        }
+    return results
+
+
 def evaluate_policies(
     policies: Mapping[str, PolicyFactory | str],
     scenarios: Iterable[str],
@@ -777,39 +807,8 @@ def evaluate_policies(
         methods=methods,
         labels=labels,
     )
-    results = EvaluationResults(
-        plan.names,
-        plan.scenarios,
-        plan.seeds,
-        plan.env_kwargs,
-        methods=plan.methods,
-        labels=plan.labels,
-    )
-    results.ci = {
-        "method": CI_METHOD,
-        "confidence": confidence,
-        "n_resamples": n_resamples,
-        "seed": ci_seed,
-        "quantiles": "scipy.stats.bootstrap(method='percentile')",
-    }
-    if plan.methods:
-        results.aggregate_ci = {
-            "method": AGGREGATE_METHOD,
-            "confidence": confidence,
-            "n_resamples": n_resamples,
-            "seed": ci_seed,
-            "quantiles": "rliable.library.get_interval_estimates(method='percentile')",
-        }
-    factories = as_factories(policies)
-    run_episodes(
-        plan,
-        factories,
-        results,
-        record_every=record_every,
-        progress=progress,
-        jobs=jobs,
-        ray_address=ray_address,
-    )
+    results = _empty_results(plan, confidence, n_resamples, ci_seed)
+    run_episodes(plan, as_factories(policies), results, record_every, progress, jobs, ray_address)
     summarise(results, confidence=confidence, n_resamples=n_resamples, ci_seed=ci_seed)
     summarise_methods(results, confidence=confidence, n_resamples=n_resamples, ci_seed=ci_seed)
     return results

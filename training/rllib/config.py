@@ -5,15 +5,17 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
+from swarm_env.checks import as_int
 from swarm_env.params import FlockingParams
 
 if TYPE_CHECKING:
     from ray.rllib.algorithms.ppo import PPOConfig as RLlibPPOConfig
     from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
-    from training.runs.config import PPOConfig, TrainConfig
+    from training.runs.config import TrainConfig
 
 from training.rllib.common import CPUS_PER_ENV_RUNNER, ENV_NAME, POLICY_MODES, SHARED, require_ray
+from training.runs.config import PPOConfig
 
 
 # ---- the env and the config -------------------------------------------------------------------
@@ -57,6 +59,47 @@ def check_policies(policies: object, what: str = "policies") -> str:
     return str(policies)
 
 
+def _training_settings(p: PPOConfig, robots: int, policies: str, n_modules: int) -> dict[str, Any]:
+    """``PPOConfig.training`` keywords: SB3's PPO in RLlib's names. The rollout is counted in
+    robot-steps (RLlib's agent steps), as SB3's: ``n_steps`` per robot of every world
+    (``robots`` = worlds x robots). Each module's minibatch is in its own rows: with one
+    module per robot each sees 1/N of the rollout, so an epoch takes as many gradient steps
+    as shared."""
+    minibatch = p.batch_size if policies == "shared" else max(1, p.batch_size // n_modules)
+    return dict(
+        train_batch_size_per_learner=p.n_steps * robots,
+        minibatch_size=minibatch,
+        num_epochs=p.n_epochs,
+        lr=p.learning_rate,
+        gamma=p.gamma,
+        lambda_=p.gae_lambda,
+        clip_param=p.clip_range,
+        entropy_coeff=p.ent_coef,
+        vf_loss_coeff=p.vf_coef,
+        grad_clip=p.max_grad_norm,
+        grad_clip_by="global_norm",  # SB3's clip_grad_norm_ over all parameters
+        use_kl_loss=False,  # SB3's PPO has no KL penalty
+        vf_clip_param=float("inf"),  # nor a clipped value loss (clip_range_vf=None)
+    )
+
+
+def _module_settings(ids: list[str], p: PPOConfig) -> dict[str, Any]:
+    """``PPOConfig.rl_module`` keywords: one default torch module per id, SB3's MlpPolicy
+    layers, separate actor and critic."""
+    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+    from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+
+    return dict(
+        rl_module_spec=MultiRLModuleSpec(rl_module_specs={m: RLModuleSpec() for m in ids}),
+        model_config=DefaultModelConfig(
+            fcnet_hiddens=list(p.net_arch),
+            fcnet_activation=p.activation_fn,
+            vf_share_layers=False,  # separate actor and critic, as SB3's MlpPolicy
+        ),
+    )
+
+
 def rllib_config(
     *,
     policies: str = "shared",
@@ -86,14 +129,14 @@ def rllib_config(
         torch_threads: torch threads of each remote env runner (``OMP_NUM_THREADS``).
         **env_kwargs: ``flocking_v0.parallel_env`` keywords (``FlockingParams`` fields).
     """
-    from swarm_env.checks import as_int
-    from training.runs.config import PPOConfig
-
     check_policies(policies)
-    as_int("num_env_runners", num_env_runners, ge=0)
-    as_int("n_worlds", n_worlds, ge=1)
-    as_int("seed", seed, ge=0)
-    as_int("torch_threads", torch_threads, ge=1)
+    for name, value, least in (
+        ("num_env_runners", num_env_runners, 0),
+        ("n_worlds", n_worlds, 1),
+        ("seed", seed, 0),
+        ("torch_threads", torch_threads, 1),
+    ):
+        as_int(name, value, ge=least)
     params = FlockingParams.from_kwargs(**env_kwargs)  # before Ray: a one-line error
     p = ppo if ppo is not None else PPOConfig()
     if not isinstance(p, PPOConfig):
@@ -101,16 +144,8 @@ def rllib_config(
     require_ray("training.rllib.rllib_config")
 
     from ray.rllib.algorithms.ppo import PPOConfig as RLlibPPOConfig
-    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
-    from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
-    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
     ids = module_ids(policies, params.n_robots)
-    # Counted in robot-steps (RLlib's agent steps), as SB3's rollout: n_steps per robot of
-    # every world. Each module's minibatch is in its own rows: with one module per robot
-    # each sees 1/N of the rollout, so an epoch takes as many gradient steps as shared.
-    rollout = p.n_steps * n_worlds * params.n_robots
-    minibatch = p.batch_size if policies == "shared" else max(1, p.batch_size // len(ids))
     return (
         RLlibPPOConfig()
         .environment(register(), env_config=dict(env_kwargs))
@@ -124,34 +159,13 @@ def rllib_config(
             extra_python_environs_for_worker={"OMP_NUM_THREADS": str(torch_threads)}
         )
         .learners(num_learners=0)
-        .training(
-            train_batch_size_per_learner=rollout,
-            minibatch_size=minibatch,
-            num_epochs=p.n_epochs,
-            lr=p.learning_rate,
-            gamma=p.gamma,
-            lambda_=p.gae_lambda,
-            clip_param=p.clip_range,
-            entropy_coeff=p.ent_coef,
-            vf_loss_coeff=p.vf_coef,
-            grad_clip=p.max_grad_norm,
-            grad_clip_by="global_norm",  # SB3's clip_grad_norm_ over all parameters
-            use_kl_loss=False,  # SB3's PPO has no KL penalty
-            vf_clip_param=float("inf"),  # nor a clipped value loss (clip_range_vf=None)
-        )
+        .training(**_training_settings(p, n_worlds * params.n_robots, policies, len(ids)))
         .multi_agent(
             count_steps_by="agent_steps",
             policies=set(ids),
             policy_mapping_fn=map_to_shared if policies == "shared" else map_to_own,
         )
-        .rl_module(
-            rl_module_spec=MultiRLModuleSpec(rl_module_specs={m: RLModuleSpec() for m in ids}),
-            model_config=DefaultModelConfig(
-                fcnet_hiddens=list(p.net_arch),
-                fcnet_activation=p.activation_fn,
-                vf_share_layers=False,  # separate actor and critic, as SB3's MlpPolicy
-            ),
-        )
+        .rl_module(**_module_settings(ids, p))
         .debugging(seed=seed, log_level="ERROR")
     )
 

@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import statistics
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-if TYPE_CHECKING:
-    pass
-
+from swarm_env.checks import as_int
 from training.rllib.config import rllib_config
 from training.rllib.session import check_runners, start_ray
 
@@ -40,16 +38,12 @@ def sampling_rate(
         rounds of every env runner), ``scenario``, and ``seconds`` (each timed batch's wall
         time). ``ValueError`` if Ray was started here with fewer CPUs than env runners.
     """
-    from swarm_env.checks import as_int
-
     as_int("n_robots", n_robots, ge=1)
     as_int("iterations", iterations, ge=1)
     as_int("env_steps", env_steps, ge=1)
     cfg = rllib_config(
         num_env_runners=num_env_runners, seed=seed, n_robots=n_robots, scenario=scenario
     )
-    from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
-
     batch = env_steps * n_robots  # agent steps, as rllib_config counts them
     cfg = cfg.training(train_batch_size_per_learner=batch, minibatch_size=batch)
     import torch
@@ -63,20 +57,7 @@ def sampling_rate(
     try:
         check_runners(num_env_runners, started, ray_address)
         algo = cfg.build_algo()
-        group = algo.env_runner_group
-        assert group is not None  # build_algo makes it
-        seconds = []
-        for i in range(iterations + 1):
-            t0 = time.perf_counter()
-            episodes: Any = synchronous_parallel_sample(
-                worker_set=group,
-                max_env_steps=env_steps,
-                _uses_new_env_runners=True,
-            )
-            elapsed = time.perf_counter() - t0
-            steps = sum(len(e) for e in episodes)  # env steps of each episode chunk
-            if i > 0:
-                seconds.append((elapsed, steps))
+        seconds = _timed_batches(algo, env_steps, iterations)
     finally:
         if algo is not None:
             algo.stop()
@@ -97,3 +78,25 @@ def sampling_rate(
         "scenario": scenario,
         "seconds": [round(t, 4) for t, _ in seconds],
     }
+
+
+def _timed_batches(algo: Any, env_steps: int, iterations: int) -> list[tuple[float, int]]:
+    """One warm-up batch of ``env_steps`` env steps from every env runner of ``algo``,
+    then ``iterations`` timed ones: each one's (wall seconds, env steps sampled)."""
+    from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
+
+    group = algo.env_runner_group
+    assert group is not None  # build_algo makes it
+    seconds = []
+    for i in range(iterations + 1):
+        t0 = time.perf_counter()
+        episodes: Any = synchronous_parallel_sample(
+            worker_set=group,
+            max_env_steps=env_steps,
+            _uses_new_env_runners=True,
+        )
+        elapsed = time.perf_counter() - t0
+        steps = sum(len(e) for e in episodes)  # env steps of each episode chunk
+        if i > 0:
+            seconds.append((elapsed, steps))
+    return seconds

@@ -10,12 +10,16 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from baselines.fanout import FanOutError
+from swarm_env.clitools import CommandError, release
+from training.runs.folder import RunRecord, first_line, open_run_dir, train_again_command
+from training.runs.interrupts import forced, interrupted
+from training.runs.signals import ForcedStop, SignalStop, TrainingInterrupted
+
 if TYPE_CHECKING:
     from ray.rllib.algorithms.algorithm import Algorithm
 
     from training.runs.config import TrainConfig
-    from training.runs.folder import RunRecord
-    from training.runs.signals import SignalStop
 
 from training.rllib.checkpoints import checkpoint_dir, read_info, save_checkpoint
 from training.rllib.common import MODEL_DIR, PROGRESS_FILE
@@ -30,7 +34,7 @@ class _Run:
     def __init__(self, algo: Algorithm, cfg: TrainConfig, timesteps: int) -> None:
         self.algo = algo
         self.cfg = cfg
-        self.timesteps = timesteps
+        self.start = self.timesteps = timesteps  # where this session started, and is now
         params = cfg.params
         self.info = {
             "n_robots": params.n_robots,
@@ -107,9 +111,6 @@ def build_algo(cfg: TrainConfig, resume: Path | None) -> tuple[Algorithm, int]:
     try:
         algo = config_of(cfg).build_algo()
     except ValueError as e:  # RLlib's own validation; training.runs.config should catch it first
-        from swarm_env.clitools import CommandError
-        from training.runs.folder import first_line
-
         raise CommandError(f"RLlib refuses the config: {first_line(e)}") from None
     if resume is None:
         return algo, 0
@@ -144,66 +145,18 @@ def train_rllib(
     """
     import torch
 
-    from training.runs.folder import RunRecord, open_run_dir, train_again_command
-    from training.runs.interrupts import forced, interrupted
-    from training.runs.signals import ForcedStop, SignalStop, TrainingInterrupted
-
     torch.set_num_threads(cfg.torch_threads)
-    with SignalStop(armed=False):
-        from baselines.fanout import FanOutError
-
-        try:
-            started = start_ray(ray_address)
-        except FanOutError as e:  # no Ray answers at the address: the message names it
-            from swarm_env.clitools import CommandError
-
-            raise CommandError(str(e)) from None
-        except (ConnectionError, RuntimeError, ValueError) as e:  # a local Ray that cannot start
-            from swarm_env.clitools import CommandError
-            from training.runs.folder import first_line
-
-            raise CommandError(f"--ray-address {ray_address}: {first_line(e)}") from None
+    started = _start_ray(ray_address)
     algo: Algorithm | None = None
     try:
         try:
             check_runners(cfg.rllib.num_env_runners, started, ray_address)
         except ValueError as e:
-            from swarm_env.clitools import CommandError
-
             raise CommandError(str(e)) from None
         with SignalStop(armed=False):
             algo, start = build_algo(cfg, resume)
         run = _Run(algo, cfg, start)
-        with SignalStop(armed=True) as stop:
-            record: RunRecord | None = None
-            try:
-                open_run_dir(run_dir, cfg, replace, in_place)
-                record = RunRecord.start(run_dir, cfg, start, resume, in_place)
-                finished = _loop(run, record, stop, in_place)
-            except ForcedStop as e:
-                name = signal.Signals(e.signum).name
-                if record is None:
-                    raise TrainingInterrupted(
-                        e.signum, f"interrupted by {name} while making {run_dir}; nothing trained"
-                    ) from None
-                raise forced(
-                    record, e.signum, run.timesteps, train_again_command(run_dir)
-                ) from None
-            except Exception as e:
-                stop.hold()
-                if record is not None:
-                    from training.runs.folder import first_line
-
-                    record.end_session("failed")
-                    record.write(state="failed", timesteps=run.timesteps, error=first_line(e))
-                raise
-            stop.hold()
-            if not finished:
-                assert stop.signum is not None
-                raise interrupted(record, stop.signum, run.timesteps, lambda: run.save(record))
-            save_checkpoint(algo, run_dir / MODEL_DIR, {"timesteps": run.timesteps, **run.info})
-            record.end_session("finished")
-            record.write(state="finished", timesteps=run.timesteps, model=MODEL_DIR)
+        _train_in_folder(run, run_dir, resume, replace=replace, in_place=in_place)
         return run.timesteps
     finally:
         if algo is not None:
@@ -214,9 +167,53 @@ def train_rllib(
             ray.shutdown()
         # The run folder was claimed when it was chosen (training.runs.folder.choose_run_dir);
         # once its run has ended another process may take it (--overwrite, --resume).
-        from swarm_env.clitools import release
-
         release(run_dir)
+
+
+def _start_ray(ray_address: str | None) -> bool:
+    """``start_ray(ray_address)``, with a signal held off meanwhile; whether a session was
+    started here. No Ray at the address, or a local one that cannot start, is a
+    ``CommandError`` naming it."""
+    with SignalStop(armed=False):
+        try:
+            return start_ray(ray_address)
+        except FanOutError as e:  # no Ray answers at the address: the message names it
+            raise CommandError(str(e)) from None
+        except (ConnectionError, RuntimeError, ValueError) as e:  # a local Ray that cannot start
+            raise CommandError(f"--ray-address {ray_address}: {first_line(e)}") from None
+
+
+def _train_in_folder(
+    run: _Run, run_dir: Path, resume: Path | None, *, replace: bool, in_place: bool
+) -> None:
+    """Open ``run_dir``, train ``run`` to its total, save ``rllib_model/`` and record how the
+    run ended in ``status.json`` (finished, interrupted by a signal, failed)."""
+    with SignalStop(armed=True) as stop:
+        record: RunRecord | None = None
+        try:
+            open_run_dir(run_dir, run.cfg, replace, in_place)
+            record = RunRecord.start(run_dir, run.cfg, run.start, resume, in_place)
+            finished = _loop(run, record, stop, in_place)
+        except ForcedStop as e:
+            name = signal.Signals(e.signum).name
+            if record is None:
+                raise TrainingInterrupted(
+                    e.signum, f"interrupted by {name} while making {run_dir}; nothing trained"
+                ) from None
+            raise forced(record, e.signum, run.timesteps, train_again_command(run_dir)) from None
+        except Exception as e:
+            stop.hold()
+            if record is not None:
+                record.end_session("failed")
+                record.write(state="failed", timesteps=run.timesteps, error=first_line(e))
+            raise
+        stop.hold()
+        if not finished:
+            assert stop.signum is not None
+            raise interrupted(record, stop.signum, run.timesteps, lambda: run.save(record))
+        save_checkpoint(run.algo, run_dir / MODEL_DIR, {"timesteps": run.timesteps, **run.info})
+        record.end_session("finished")
+        record.write(state="finished", timesteps=run.timesteps, model=MODEL_DIR)
 
 
 def _loop(run: _Run, record: RunRecord, stop: SignalStop, in_place: bool) -> bool:
