@@ -186,6 +186,13 @@ def final(name: str) -> Callable[[EpisodeRecord], float]:
     return _Final(name)
 
 
+def final_series(metric: EpisodeMetric) -> str | None:
+    """The per-state series whose last value ``metric`` is (its ``fn`` is ``final(name)``),
+    or None for any other metric: what a reader of one final state (the training callbacks,
+    ``FlockingEnv.metrics()``) can compute of it."""
+    return metric.fn.name if isinstance(metric.fn, _Final) else None
+
+
 def time_mean(name: str) -> Callable[[EpisodeRecord], float]:
     """A metric function: the mean of the series ``name`` over the recorded states after
     the reset (t >= 1: the start state is the same for every policy, so it is left out),

@@ -11,25 +11,31 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from swarm_env.checks import as_int
+from swarm_env.registry import EPISODE_METRICS, final_series
 from swarm_env.rewards import TERMS
 from training.runs.folder import RunRecord
 from training.runs.signals import SignalStop
 from training.sb3.vec_env import FlockingVecEnv
 
 PAPER_PREFIX = "paper/"
-# TensorBoard key (under PAPER_PREFIX) -> the FlockingEnv.metrics() key it averages. The
-# names are those of swarm-env evaluate's per-episode metrics (training.evaluation.harness.METRICS)
-# where the definition is the same; min pair distance is the final state's here (evaluate
-# reports the minimum over the episode), hence final_min_pair_distance.
-PAPER_METRICS: Mapping[str, str] = {
-    "final_distance_matrix_error": "distance_matrix_error",
-    "final_mean_neighbors_at_du": "mean_neighbors_at_du",
-    "final_n_components": "n_components",
-    "final_goal_progress": "goal_progress",
-    "final_arrival_fraction": "arrival_fraction",
-    "final_min_pair_distance": "min_pair_distance",
-    "obstacle_contacts": "obstacle_contacts",
-}
+
+
+def paper_metrics() -> dict[str, str]:
+    """TensorBoard key (under ``PAPER_PREFIX``) -> the ``FlockingEnv.metrics()`` key it
+    averages over the episodes that end in a rollout: every per-episode metric of
+    ``swarm_env.registry.EPISODE_METRICS`` that is the final value of a per-state series
+    (``final_series``), under its own key, and the final state's min pair distance
+    (``final_min_pair_distance``: ``swarm-env evaluate``'s ``min_pair_distance`` is the
+    minimum over the episode, which one final state cannot give)."""
+    table = {m.key: final_series(m) for m in EPISODE_METRICS.values()}
+    out = {key: name for key, name in table.items() if name is not None}
+    out["final_min_pair_distance"] = "min_pair_distance"
+    return out
+
+
+PAPER_METRICS: Mapping[str, str] = paper_metrics()
+"""``paper_metrics()`` of the built-in table (a metric registered later is logged too:
+the callback reads ``paper_metrics()`` when training starts)."""
 # 1 for an episode that ends as one swarm, else 0: its mean is the fraction of such episodes.
 ONE_SWARM = "final_one_swarm"
 PAPER_KEYS: tuple[str, ...] = tuple(PAPER_PREFIX + k for k in (*PAPER_METRICS, ONE_SWARM))
@@ -80,11 +86,13 @@ class PaperMetricsCallback(BaseCallback):
     state (NaN or inf, e.g. the DM error of robots that all lost their neighbours) is left out
     of that key's mean.
 
-    Keys: ``final_distance_matrix_error``, ``final_mean_neighbors_at_du``,
-    ``final_n_components`` (swarms), ``final_goal_progress`` (world units),
-    ``final_arrival_fraction``, ``final_min_pair_distance``, ``obstacle_contacts`` (robot-steps
-    in contact over the episode), ``final_one_swarm`` (the fraction of episodes that end as
-    one swarm). docs/training.md has the table.
+    Keys (``paper_metrics()``, read when training starts): every per-episode metric of
+    ``swarm_env.registry.EPISODE_METRICS`` that is a final state's value
+    (``final_distance_matrix_error``, ``final_mean_neighbors_at_du``, ``final_n_components``,
+    ``obstacle_contacts`` (robot-steps in contact over the episode), ``final_goal_progress``,
+    ``final_arrival_fraction``, the final flock measures ...), ``final_min_pair_distance``, and
+    ``final_one_swarm`` (the fraction of episodes that end as one swarm). docs/training.md
+    has the table.
 
     Cost: one ``metrics()`` per scored world per episode, nothing per step but a dict lookup.
 
@@ -99,6 +107,7 @@ class PaperMetricsCallback(BaseCallback):
         self._venv: FlockingVecEnv | None = None
         self._previous = 0
         self._n = 0
+        self._keys: Mapping[str, str] = PAPER_METRICS
 
     def _on_training_start(self) -> None:
         venv = self.training_env.unwrapped
@@ -113,6 +122,7 @@ class PaperMetricsCallback(BaseCallback):
                 f"PaperMetricsCallback(n_worlds={n}): the env has only {venv.n_worlds} worlds"
             )
         self._n = n
+        self._keys = paper_metrics()
         self._venv, self._previous = venv, venv.metrics_worlds
         venv.metrics_worlds = max(n, self._previous)
 
@@ -126,7 +136,7 @@ class PaperMetricsCallback(BaseCallback):
 
     def record_episode(self, metrics: Mapping[str, Any]) -> None:
         """Add one episode's final metrics (a ``FlockingEnv.metrics()`` dict) to the means."""
-        for key, name in PAPER_METRICS.items():
+        for key, name in self._keys.items():
             value = float(metrics[name])
             if math.isfinite(value):
                 self.logger.record_mean(PAPER_PREFIX + key, value)
