@@ -28,18 +28,23 @@ the swarm of the lowest robot index) is docked. It pays a group that falls behin
 ahead to rejoin, which ``isolation`` (a robot alone) does not. Failed robots are not in the
 graph and get 0. With weight 0 the components are not computed.
 
-The reward is the sum of the terms.
+The reward is the sum of the terms. A term is one ``RewardTerm`` of ``REWARD_TERMS`` (its
+name and function) and its weight, a field of ``params.RewardWeights`` (params sits below
+this module, so a config's weights are checked without the reward code; importing this
+module checks that the two agree). docs/extending.md shows the recipe.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import numpy as np
 
 from swarm_env.metrics import swarm_labels
-from swarm_env.params import FlockingParams
+from swarm_env.params import FlockingParams, RewardWeights
 from swarm_env.sensing import Neighbors
-
-TERMS = ("distance_matrix", "goal_progress", "obstacle_contact", "safety", "isolation", "swarm")
 
 
 def triangle_pair_errors(neighbors: Neighbors, d_u: float) -> np.ndarray:
@@ -69,6 +74,89 @@ def triangle_pair_errors(neighbors: Neighbors, d_u: float) -> np.ndarray:
     return np.square(out, out=out)
 
 
+@dataclass(frozen=True)
+class StepState:
+    """What a reward term reads of one step, for every robot of one world.
+
+    Attributes:
+        positions: (N, 2) positions after the step.
+        displacement: (N, 2) the moves actually made (after obstacle cuts).
+        contacts: (N,) bool, a move cut by, or a push from, an obstacle.
+        neighbors: the robots' observed neighbours after the step (``sensing.observe``).
+        goal_dir: the (2,) direction of a light source at infinity, or each robot's (N, 2).
+        params: the env's parameters (``params.reward_weights`` holds the weights).
+        alive: (N,) bool, the robots that have not failed (None: all).
+    """
+
+    positions: np.ndarray
+    displacement: np.ndarray
+    contacts: np.ndarray
+    neighbors: Neighbors
+    goal_dir: np.ndarray
+    params: FlockingParams
+    alive: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class RewardTerm:
+    """One reward term: its name (a weight of ``params.RewardWeights`` and a key of every
+    agent's infos) and ``fn(state, weight) -> (N,)``, the weighted term per robot."""
+
+    name: str
+    fn: Callable[[StepState, float], np.ndarray]
+
+
+def _distance_matrix(s: StepState, w: float) -> np.ndarray:
+    d_u = s.params.d_u
+    cap = d_u * d_u
+    # fmin takes the cap where a pair is missing (NaN) as well as where it is larger.
+    errors = np.fmin(triangle_pair_errors(s.neighbors, d_u), cap)
+    return -w * errors.sum(axis=1) / cap
+
+
+def _goal_progress(s: StepState, w: float) -> np.ndarray:
+    g, dp = s.goal_dir, s.displacement
+    # one direction for all, or each robot's own: the row-wise dot product
+    along = dp @ g if g.ndim == 1 else dp[:, 0] * g[:, 0] + dp[:, 1] * g[:, 1]
+    return w * along / s.params.max_step
+
+
+def _obstacle_contact(s: StepState, w: float) -> np.ndarray:
+    return -w * s.contacts.astype(float)
+
+
+def _safety(s: StepState, w: float) -> np.ndarray:
+    return -w * (s.neighbors.distance[:, 0] < s.params.safety_distance)
+
+
+def _isolation(s: StepState, w: float) -> np.ndarray:
+    return -w * (~s.neighbors.valid[:, 0])
+
+
+def _swarm(s: StepState, w: float) -> np.ndarray:
+    if not w:  # off: the components are not computed
+        return np.zeros(len(s.positions))
+    return -w * outside_largest_swarm(s.positions, s.params.link_distance, s.alive)
+
+
+REWARD_TERMS: tuple[RewardTerm, ...] = (
+    RewardTerm("distance_matrix", _distance_matrix),
+    RewardTerm("goal_progress", _goal_progress),
+    RewardTerm("obstacle_contact", _obstacle_contact),
+    RewardTerm("safety", _safety),
+    RewardTerm("isolation", _isolation),
+    RewardTerm("swarm", _swarm),
+)
+"""Every reward term, in infos order (the table of the module doc)."""
+
+TERMS: tuple[str, ...] = tuple(t.name for t in REWARD_TERMS)
+"""The terms' names: each agent's infos carry one value per name (``swarm_env.env``)."""
+
+_WEIGHTS = tuple(f.name for f in dataclasses.fields(RewardWeights))
+if _WEIGHTS != TERMS:  # a term needs its weight in params.RewardWeights, in the same order
+    raise ImportError(f"rewards.REWARD_TERMS {TERMS} and params.RewardWeights {_WEIGHTS} differ")
+
+
 def reward_terms(
     positions: np.ndarray,
     displacement: np.ndarray,
@@ -78,32 +166,11 @@ def reward_terms(
     params: FlockingParams,
     alive: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """Every weighted reward term, each an (N,) float array, for the state after a step.
-    ``goal_dir`` is the one (2,) direction of a light source at infinity or each robot's
-    own (N, 2) (see the module doc). ``alive`` (N,) bool marks the robots that have not
-    failed (None: all)."""
+    """Every weighted reward term of ``REWARD_TERMS``, each an (N,) float array, for the
+    state after a step (``StepState`` says what each argument is)."""
+    state = StepState(positions, displacement, contacts, neighbors, goal_dir, params, alive)
     w = params.reward_weights
-    d_u = params.d_u
-    cap = d_u * d_u
-    # fmin takes the cap where a pair is missing (NaN) as well as where it is larger.
-    errors = np.fmin(triangle_pair_errors(neighbors, d_u), cap)
-    nearest = neighbors.distance[:, 0]
-    if goal_dir.ndim == 1:
-        along = displacement @ goal_dir
-    else:  # each robot's own direction: the row-wise dot product
-        along = displacement[:, 0] * goal_dir[:, 0] + displacement[:, 1] * goal_dir[:, 1]
-    return {
-        "distance_matrix": -w.distance_matrix * errors.sum(axis=1) / cap,
-        "goal_progress": w.goal_progress * along / params.max_step,
-        "obstacle_contact": -w.obstacle_contact * contacts.astype(float),
-        "safety": -w.safety * (nearest < params.safety_distance),
-        "isolation": -w.isolation * (~neighbors.valid[:, 0]),
-        "swarm": (
-            -w.swarm * outside_largest_swarm(positions, params.link_distance, alive)
-            if w.swarm
-            else np.zeros(len(positions))
-        ),
-    }
+    return {t.name: t.fn(state, getattr(w, t.name)) for t in REWARD_TERMS}
 
 
 def outside_largest_swarm(
