@@ -17,7 +17,8 @@ never G_i. See docs/goal.md.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, cast
 
@@ -399,6 +400,44 @@ SCENARIOS: dict[str, Callable[[float], Scenario]] = {
     "fig9": fig9,
     "corridor": corridor,
 }
+_BUILTIN_SCENARIOS = frozenset(SCENARIOS)
+
+
+def register_scenario(name: str, factory: Callable[[float], Scenario]) -> None:
+    """Add a named scenario: ``factory(d_u) -> Scenario``, in units of ``d_u``. Every reader
+    of ``SCENARIOS`` then knows it (``flocking_v0.parallel_env(scenario=name)``, the
+    harness, the leaderboard's plan). A name already taken is a ``ValueError``; the factory
+    is called once here (at ``d_u`` = 1) so that a broken one fails now."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"a scenario name must be a non-empty string, got {name!r}")
+    if name in SCENARIOS:
+        raise ValueError(f"a scenario {name!r} is already registered: choose another name")
+    if not callable(factory):
+        raise ValueError(f"scenario {name!r}: factory must be callable(d_u) -> Scenario")
+    made = factory(1.0)
+    if not isinstance(made, Scenario):
+        raise ValueError(
+            f"scenario {name!r}: factory(1.0) gave {type(made).__name__}, not a Scenario"
+        )
+    SCENARIOS[name] = factory
+
+
+def unregister_scenario(name: str) -> None:
+    """Remove a scenario added by ``register_scenario`` (a built-in one is a ``ValueError``)."""
+    scenario_name(name)
+    if name in _BUILTIN_SCENARIOS:
+        raise ValueError(f"{name!r} is a built-in scenario and cannot be removed")
+    del SCENARIOS[name]
+
+
+@contextmanager
+def registered_scenario(name: str, factory: Callable[[float], Scenario]) -> Iterator[str]:
+    """``register_scenario`` for the length of a ``with`` block (tests)."""
+    register_scenario(name, factory)
+    try:
+        yield name
+    finally:
+        unregister_scenario(name)
 
 
 def scenario_name(name: object, what: str = "scenario") -> str:

@@ -73,10 +73,11 @@ def get_backend(name: str) -> Backend:
 
 
 def backend_of_checkpoint(path: Path) -> Backend:
-    """The backend whose checkpoints look like ``path`` (the first in ``BACKENDS`` order);
-    ``ValueError`` if none does."""
+    """The backend whose checkpoints look like ``path`` (the first in ``BACKENDS`` order).
+    A path no backend claims goes to the first backend (SB3), whose reader says what is
+    wrong with it (no such file, not a zip ...)."""
     for name in BACKENDS:
         backend = get_backend(name)
         if backend.is_checkpoint(path):
             return backend
-    raise ValueError(f"{path} is a checkpoint of no backend ({', '.join(BACKENDS)})")
+    return get_backend(next(iter(BACKENDS)))

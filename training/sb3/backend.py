@@ -21,9 +21,10 @@ class SB3Backend:
         """Nothing to check: ``swarm-env train`` needs the ``train`` extra to start at all."""
 
     def is_checkpoint(self, path: Path) -> bool:
-        """An SB3 checkpoint is a file (``model_<T>_steps.zip``); ``read_checkpoint`` says
-        what is wrong with one that is not a model zip."""
-        return not path.is_dir()
+        """An SB3 checkpoint is a zip file (``model_<T>_steps.zip``); a path no backend
+        claims comes here too (``backend_of_checkpoint``), and ``read_checkpoint`` says
+        what is wrong with it."""
+        return path.suffix == ".zip" and not path.is_dir()
 
     def checkpoint_timesteps(self, path: Path) -> int:
         """``num_timesteps`` of the zip's data, read without building the model."""
