@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -12,9 +11,9 @@ from typing import TYPE_CHECKING, Any
 
 from baselines.fanout import FanOutError
 from swarm_env.clitools import CommandError, release
-from training.runs.folder import RunRecord, first_line, open_run_dir, train_again_command
-from training.runs.interrupts import forced, interrupted
-from training.runs.signals import ForcedStop, SignalStop, TrainingInterrupted
+from training.runs.folder import RunRecord, first_line, open_run_dir
+from training.runs.interrupts import failed, second_signal, stop_if_signalled
+from training.runs.signals import ForcedStop, SignalStop
 
 if TYPE_CHECKING:
     from ray.rllib.algorithms.algorithm import Algorithm
@@ -195,22 +194,11 @@ def _train_in_folder(
             record = RunRecord.start(run_dir, run.cfg, run.start, resume, in_place)
             finished = _loop(run, record, stop, in_place)
         except ForcedStop as e:
-            name = signal.Signals(e.signum).name
-            if record is None:
-                raise TrainingInterrupted(
-                    e.signum, f"interrupted by {name} while making {run_dir}; nothing trained"
-                ) from None
-            raise forced(record, e.signum, run.timesteps, train_again_command(run_dir)) from None
+            raise second_signal(record, e.signum, run.timesteps, run_dir) from None
         except Exception as e:
-            stop.hold()
-            if record is not None:
-                record.end_session("failed")
-                record.write(state="failed", timesteps=run.timesteps, error=first_line(e))
+            failed(stop, record, run.timesteps, e)
             raise
-        stop.hold()
-        if not finished:
-            assert stop.signum is not None
-            raise interrupted(record, stop.signum, run.timesteps, lambda: run.save(record))
+        stop_if_signalled(stop, record, finished, run.timesteps, lambda: run.save(record))
         save_checkpoint(run.algo, run_dir / MODEL_DIR, {"timesteps": run.timesteps, **run.info})
         record.end_session("finished")
         record.write(state="finished", timesteps=run.timesteps, model=MODEL_DIR)

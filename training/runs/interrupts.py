@@ -7,8 +7,8 @@ import signal
 from collections.abc import Callable
 from pathlib import Path
 
-from training.runs.folder import RunRecord, resume_command
-from training.runs.signals import TrainingInterrupted
+from training.runs.folder import RunRecord, first_line, resume_command, train_again_command
+from training.runs.signals import SignalStop, TrainingInterrupted
 
 
 def interrupted(
@@ -52,3 +52,36 @@ def forced(record: RunRecord, signum: int, timesteps: int, again: str) -> Traini
         f"latest checkpoint {ckpt}{at}; resume with: {command}",
         ckpt,
     )
+
+
+def second_signal(
+    record: RunRecord | None, signum: int, timesteps: int, run_dir: Path
+) -> TrainingInterrupted:
+    """A second signal (``ForcedStop``): before the run's record exists, nothing was
+    trained in ``run_dir``; after, ``forced`` (the latest checkpoint, or train again)."""
+    if record is None:
+        name = signal.Signals(signum).name
+        return TrainingInterrupted(
+            signum, f"interrupted by {name} while making {run_dir}; nothing trained"
+        )
+    return forced(record, signum, timesteps, train_again_command(run_dir))
+
+
+def failed(stop: SignalStop, record: RunRecord | None, timesteps: int, error: Exception) -> None:
+    """A run that raised: hold off signals, and mark it failed, with the first line of the
+    error, if its record exists (the caller re-raises)."""
+    stop.hold()
+    if record is not None:
+        record.end_session("failed")
+        record.write(state="failed", timesteps=timesteps, error=first_line(error))
+
+
+def stop_if_signalled(
+    stop: SignalStop, record: RunRecord, finished: bool, timesteps: int, save: Callable[[], Path]
+) -> None:
+    """After training: hold off signals; a run that ended on a first signal instead of
+    finishing is checkpointed and marked interrupted (``interrupted``, raised)."""
+    stop.hold()
+    if not finished:
+        assert stop.signum is not None
+        raise interrupted(record, stop.signum, timesteps, save)

@@ -31,12 +31,11 @@ from training.runs.folder import (
     MODEL_FILE,
     RunRecord,
     atomic_write,
-    first_line,
     model_bytes,
     open_run_dir,
     train_again_command,
 )
-from training.runs.interrupts import forced, interrupted
+from training.runs.interrupts import failed, second_signal, stop_if_signalled
 from training.runs.signals import ForcedStop, SignalStop, TrainingInterrupted
 from training.sb3.callbacks import (
     CheckpointEvery,
@@ -264,28 +263,15 @@ def _run(
         t0 = time.perf_counter()
         finished = _learn(model, cfg, record, stop)
     except ForcedStop as e:
-        if record is None:
-            name = signal.Signals(e.signum).name
-            raise TrainingInterrupted(
-                e.signum, f"interrupted by {name} while making {run_dir}; nothing trained"
-            ) from None
-        raise forced(
-            record, e.signum, model.num_timesteps, train_again_command(record.run_dir)
-        ) from None
+        raise second_signal(record, e.signum, model.num_timesteps, run_dir) from None
     except TrainingInterrupted:
         raise  # already recorded as interrupted (a signal during imitation)
     except Exception as e:
-        stop.hold()
-        if record is not None:
-            record.end_session("failed")
-            record.write(state="failed", timesteps=model.num_timesteps, error=first_line(e))
+        failed(stop, record, model.num_timesteps, e)
         raise
-    stop.hold()
-    if not finished:
-        assert stop.signum is not None
-        raise interrupted(
-            record, stop.signum, model.num_timesteps, lambda: record.save_checkpoint(model)
-        )
+    stop_if_signalled(
+        stop, record, finished, model.num_timesteps, lambda: record.save_checkpoint(model)
+    )
     atomic_write(run_dir / MODEL_FILE, model_bytes(model))
     record.end_session("finished")
     record.write(state="finished", timesteps=model.num_timesteps, model=MODEL_FILE)
