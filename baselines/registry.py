@@ -26,7 +26,7 @@ from typing import Any
 from baselines.comparators import GoToGoalPolicy, OlfatiSaberPolicy, ReynoldsPolicy
 from baselines.lee_chong import LeeChongPolicy
 from baselines.simple import RandomPolicy, ZeroPolicy
-from swarm_env.checks import did_you_mean
+from swarm_env.registry import Registry
 
 
 @dataclass(frozen=True)
@@ -60,48 +60,16 @@ class PolicyEntry:
         return functools.partial(self.cls, **params) if params else self.cls
 
 
-class PolicyRegistry(Mapping[str, PolicyEntry]):
-    """The built-in policies by name, in the order they were registered; grows by
-    ``register`` and shrinks by ``unregister`` (the entries it starts with stay)."""
+class PolicyRegistry(Registry[PolicyEntry]):
+    """The built-in policies by name, in the order they were registered
+    (``swarm_env.registry.Registry``: the entries it starts with stay)."""
 
     def __init__(self, builtin: Iterable[PolicyEntry] = ()) -> None:
-        self._entries: dict[str, PolicyEntry] = {}
-        for entry in builtin:
-            self.register(entry)
-        self._builtin = frozenset(self._entries)
+        super().__init__("built-in policy", PolicyEntry, _entry_name, builtin)
 
-    def __getitem__(self, name: str) -> PolicyEntry:
-        try:
-            return self._entries[name]
-        except KeyError:
-            hint = did_you_mean(name, self._entries) if isinstance(name, str) else ""
-            raise KeyError(f"no built-in policy {name!r}{hint}") from None
 
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._entries)
-
-    def __len__(self) -> int:
-        return len(self._entries)
-
-    def __repr__(self) -> str:
-        return f"PolicyRegistry({list(self._entries)})"
-
-    def register(self, entry: PolicyEntry) -> PolicyEntry:
-        """Add ``entry``; a name already taken is a ``ValueError``."""
-        if not isinstance(entry, PolicyEntry):
-            raise TypeError(f"register needs a PolicyEntry, got {type(entry).__name__}")
-        if entry.name in self._entries:
-            raise ValueError(f"a policy {entry.name!r} is already registered: choose another name")
-        self._entries[entry.name] = entry
-        return entry
-
-    def unregister(self, name: str) -> PolicyEntry:
-        """Remove a policy added by ``register``; a built-in one is a ``ValueError``."""
-        entry = self[name]
-        if name in self._builtin:
-            raise ValueError(f"{name!r} is a built-in policy and cannot be removed")
-        del self._entries[name]
-        return entry
+def _entry_name(entry: PolicyEntry) -> str:
+    return entry.name
 
 
 POLICIES = PolicyRegistry(

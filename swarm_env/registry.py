@@ -29,7 +29,7 @@ import math
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 import numpy as np
 
@@ -38,6 +38,8 @@ from swarm_env.tables import format_number
 
 if TYPE_CHECKING:
     from swarm_env.episode import EpisodeRecord
+
+T = TypeVar("T")
 
 # ---- per-state series ---------------------------------------------------------------------
 
@@ -348,66 +350,85 @@ _BUILTIN: tuple[EpisodeMetric, ...] = (
 )
 
 
-class MetricRegistry(Mapping[str, EpisodeMetric]):
-    """The per-episode metrics by key, in the order they were registered.
+class Registry(Mapping[str, T]):
+    """Entries by name, in the order they were registered: the one shape of every table of
+    the project that grows at run time (the metrics here, ``baselines.registry.POLICIES``).
 
-    A read-only ``Mapping`` (``registry[key]``, ``key in registry``, iteration over the
-    keys, ``.values()`` over the metrics) that grows by ``register`` and shrinks by
-    ``unregister``; the metrics it starts with (``builtin``) cannot be removed.
+    A read-only ``Mapping`` (``registry[name]``, ``name in registry``, iteration over the
+    names, ``.values()`` over the entries) that grows by ``register`` and shrinks by
+    ``unregister``; the entries it starts with (``builtin``) cannot be removed.
+
+    Args:
+        noun: what an entry is called in messages (``"per-episode metric"``).
+        kind: the type every entry must have.
+        name_of: an entry's name (its key in the table).
+        builtin: the entries it starts with.
     """
 
-    def __init__(self, builtin: Iterable[EpisodeMetric] = ()) -> None:
-        self._metrics: dict[str, EpisodeMetric] = {}
-        for metric in builtin:
-            self.register(metric)
-        self._builtin = frozenset(self._metrics)
+    def __init__(
+        self, noun: str, kind: type[T], name_of: Callable[[T], str], builtin: Iterable[T] = ()
+    ) -> None:
+        self._noun, self._kind, self._name_of = noun, kind, name_of
+        self._entries: dict[str, T] = {}
+        for entry in builtin:
+            self.register(entry)
+        self._builtin = frozenset(self._entries)
 
-    def __getitem__(self, key: str) -> EpisodeMetric:
+    def __getitem__(self, name: str) -> T:
         try:
-            return self._metrics[key]
+            return self._entries[name]
         except KeyError:
-            hint = did_you_mean(key, self._metrics) if isinstance(key, str) else ""
-            raise KeyError(f"no per-episode metric {key!r}{hint}") from None
+            hint = did_you_mean(name, self._entries) if isinstance(name, str) else ""
+            raise KeyError(f"no {self._noun} {name!r}{hint}") from None
 
     def __iter__(self) -> Iterator[str]:
-        return iter(self._metrics)
+        return iter(self._entries)
 
     def __len__(self) -> int:
-        return len(self._metrics)
+        return len(self._entries)
 
     def __repr__(self) -> str:
-        return f"MetricRegistry({list(self._metrics)})"
+        return f"{type(self).__name__}({list(self._entries)})"
 
-    def register(self, metric: EpisodeMetric) -> EpisodeMetric:
-        """Add ``metric`` at the end of the table; returns it. A key already registered is
-        refused (``ValueError``)."""
-        if not isinstance(metric, EpisodeMetric):
-            raise TypeError(f"register needs an EpisodeMetric, got {type(metric).__name__}")
-        if metric.key in self._metrics:
-            raise ValueError(
-                f"a per-episode metric {metric.key!r} is already registered "
-                f"({self._metrics[metric.key].label!r}): choose another key"
-            )
-        self._metrics[metric.key] = metric
-        return metric
+    def register(self, entry: T) -> T:
+        """Add ``entry`` at the end of the table; returns it. A name already registered is
+        refused (``ValueError``), an entry of another type too (``TypeError``)."""
+        if not isinstance(entry, self._kind):
+            raise TypeError(f"register needs a {self._kind.__name__}, got {type(entry).__name__}")
+        name = self._name_of(entry)
+        if name in self._entries:
+            raise ValueError(f"a {self._noun} {name!r} is already registered: choose another name")
+        self._entries[name] = entry
+        return entry
 
-    def unregister(self, key: str) -> EpisodeMetric:
-        """Remove the metric ``key`` (one added by ``register``); returns it. An unknown key
-        is a ``KeyError``, a built-in one a ``ValueError``."""
-        metric = self[key]
-        if key in self._builtin:
-            raise ValueError(f"{key!r} is a built-in per-episode metric and cannot be removed")
-        del self._metrics[key]
-        return metric
+    def unregister(self, name: str) -> T:
+        """Remove the entry ``name`` (one added by ``register``); returns it. An unknown
+        name is a ``KeyError``, a built-in one a ``ValueError``."""
+        entry = self[name]
+        if name in self._builtin:
+            raise ValueError(f"{name!r} is a built-in {self._noun} and cannot be removed")
+        del self._entries[name]
+        return entry
 
     @contextmanager
-    def registered(self, metric: EpisodeMetric) -> Iterator[EpisodeMetric]:
-        """``register(metric)`` for the length of a ``with`` block, then ``unregister``."""
-        self.register(metric)
+    def registered(self, entry: T) -> Iterator[T]:
+        """``register(entry)`` for the length of a ``with`` block, then ``unregister``."""
+        self.register(entry)
         try:
-            yield metric
+            yield entry
         finally:
-            self.unregister(metric.key)
+            self.unregister(self._name_of(entry))
+
+
+class MetricRegistry(Registry[EpisodeMetric]):
+    """The per-episode metrics by key, in the order they were registered (``Registry``)."""
+
+    def __init__(self, builtin: Iterable[EpisodeMetric] = ()) -> None:
+        super().__init__("per-episode metric", EpisodeMetric, _metric_key, builtin)
+
+
+def _metric_key(metric: EpisodeMetric) -> str:
+    return metric.key
 
 
 EPISODE_METRICS = MetricRegistry(_BUILTIN)
