@@ -190,6 +190,8 @@ def _text(values: Sequence[Any], fmt: str = "{:.3g}") -> str:
 
 # ---- the claims ----------------------------------------------------------------------------
 def claim_lattice(records: Records) -> Row:
+    """The ``Row`` of the ``lattice`` claim (Fig. 8): holds if the mean neighbours at d_u
+    gain more than 1 from t = 0 to t = 10 s in every seed of fig7, N = 100."""
     recs = records["fig7-n100"]
     gain = [at_time(r, r.mean_neighbors_at_du, LATTICE_S) - r.mean_neighbors_at_du[0] for r in recs]
     what = (
@@ -202,6 +204,8 @@ def claim_lattice(records: Records) -> Row:
 
 
 def claim_six(records: Records) -> Row:
+    """The ``Row`` of the ``six`` claim (Fig. 8): holds if at 10 s at least a tenth of the
+    robots have 6 neighbours at d_u and fewer do at 40 s, in every seed of fig7, N = 100."""
     recs = records["fig7-n100"]
     what = (
         "robots with exactly 6 neighbours at d_u at t = 10 s → 40 s (fig7, N = 100; holds if "
@@ -224,6 +228,8 @@ def claim_six(records: Records) -> Row:
 
 
 def claim_split(records: Records) -> Row:
+    """The ``Row`` of the ``split`` claim (Fig. 7(b)): holds if there are two or more swarms
+    after t = 10 s in every seed of fig7, N = 100."""
     split = [max_swarms_after(r) for r in records["fig7-n100"]]
     what = "largest number of swarms after t = 10 s (fig7, N = 100; holds if ≥ 2)"
     why = f"at most {min(split)} swarm(s) after 10 s in some seed"
@@ -231,6 +237,8 @@ def claim_split(records: Records) -> Row:
 
 
 def claim_merge(records: Records) -> Row:
+    """The ``Row`` of the ``merge`` claim (Fig. 8): holds if every seed of fig7, N = 100 ends
+    as one swarm."""
     final = [final_swarms(r) for r in records["fig7-n100"]]
     what = "number of swarms at the end (fig7, N = 100; holds if 1)"
     why = f"ends as {max(final)} swarms in some seed"
@@ -238,6 +246,9 @@ def claim_merge(records: Records) -> Row:
 
 
 def claim_steady(records: Records) -> Row:
+    """The ``Row`` of the ``steady`` claim (Fig. 8): holds if, in every seed of fig7,
+    N = 100, the swarm is one again at least ``STEADY_MIN_S`` before the end and no bin of the
+    neighbour histogram then moves by more than ``STEADY_SHARE`` of N (``histogram_drift``)."""
     recs = records["fig7-n100"]
     texts, failed = [], []
     for r in recs:
@@ -266,6 +277,8 @@ def claim_steady(records: Records) -> Row:
 
 
 def claim_pass(records: Records) -> Row:
+    """The ``Row`` of the ``pass`` claim (Fig. 7(f)): holds if at least 0.9 of the robots are
+    past the goal line at the end and no robot is ever inside an obstacle (fig7, N = 100)."""
     recs = records["fig7-n100"]
     arrived = [r.arrival_fraction[-1] for r in recs]
     inside = [r.inside_obstacle for r in recs]
@@ -282,6 +295,8 @@ def claim_pass(records: Records) -> Row:
 
 
 def claim_scale(records: Records) -> Row:
+    """The ``Row`` of the ``scale`` claim (§5): holds if fig7 with 80, 100 and 120 robots
+    arrives (≥ 0.9) as one swarm in every seed."""
     texts, failed = [], []
     for n in (80, 100, 120):
         recs = records[f"fig7-n{n}"]
@@ -301,6 +316,8 @@ def claim_scale(records: Records) -> Row:
 
 
 def claim_fig9(records: Records) -> Row:
+    """The ``Row`` of the ``fig9`` claim (Fig. 9): holds if the swarm splits (two or more
+    swarms after t = 10 s) and at least 0.9 of the robots arrive, in every seed."""
     recs = records["fig9-n100"]
     traded = [
         f"max {max_swarms_after(r)}, end {final_swarms(r)}, arrived {r.arrival_fraction[-1]:.2f}"
@@ -321,6 +338,8 @@ def claim_fig9(records: Records) -> Row:
 
 
 def claim_sb_small(records: Records) -> Row:
+    """The ``Row`` of the ``sb_small`` claim (Fig. 10(a)): holds if with SB = 2 d_u there are
+    three or more swarms after t = 10 s in every seed."""
     small = [max_swarms_after(r) for r in records["sb2"]]
     what = "SB = 2: largest number of swarms after t = 10 s (holds if ≥ 3)"
     why = f"at most {min(small)} swarm(s) after 10 s in some seed"
@@ -328,6 +347,8 @@ def claim_sb_small(records: Records) -> Row:
 
 
 def claim_sb_large(records: Records) -> Row:
+    """The ``Row`` of the ``sb_large`` claim (Fig. 10(d)): holds if with SB = 100 d_u there
+    is never more than one swarm after t = 10 s, in any seed."""
     large = [max_swarms_after(r) for r in records["sb100"]]
     what = "SB = 100: largest number of swarms after t = 10 s (holds if 1)"
     why = f"up to {max(large)} swarms after 10 s"
@@ -335,6 +356,8 @@ def claim_sb_large(records: Records) -> Row:
 
 
 def claim_fluctuation(records: Records) -> Row:
+    """The ``Row`` of the ``fluctuation`` claim (Fig. 11): holds if the ``fluctuation``,
+    averaged over seeds, falls from SB = 2 to 3.5, 6 and 100 d_u."""
     fl = [_mean([fluctuation(r) for r in records[n]]) for n in SB_NAMES]
     what = (
         "fluctuation of the k-neighbour counts (std over t ≥ 10 s / N, "
@@ -381,6 +404,7 @@ class Measure:
     values: tuple[Any, ...]
 
     def text(self) -> str:
+        """The values per seed as one line: floats to two decimals, ``never`` for None."""
         return _text(
             ["never" if v is None else v for v in self.values],
             "{:.2f}",

@@ -75,6 +75,8 @@ class ObservationPolicy(BatchPolicy):
         return ranges, ranges < self.params.sensing_radius
 
     def controls(self, obs: FloatArray) -> FloatArray:
+        """The (N, 2) actions of a checked (N, obs_dim) batch, before the norm cap; each
+        comparator implements it."""
         raise NotImplementedError
 
     def act(self, batch: ArrayLike) -> NDArray[np.float32]:
@@ -91,6 +93,7 @@ class GoToGoalPolicy(ObservationPolicy):
     name = "GoToGoalPolicy"
 
     def controls(self, obs: FloatArray) -> FloatArray:
+        """Each robot's unit goal direction G, (N, 2): full speed toward the goal."""
         goal, _, _ = self._split(obs)
         return goal
 
@@ -271,6 +274,8 @@ class OlfatiSaberPolicy(ObservationPolicy):
         return {"alpha": u_alpha, "beta": u_beta, "gamma": u_gamma}
 
     def controls(self, obs: FloatArray) -> FloatArray:
+        """The sum of the three terms u^α + u^β + u^γ (``terms``) times ``gain``, (N, 2),
+        before the norm cap."""
         t = self.terms(obs)
         return self.gain * (t["alpha"] + t["beta"] + t["gamma"])
 
@@ -368,6 +373,8 @@ class ReynoldsPolicy(ObservationPolicy):
         }
 
     def controls(self, obs: FloatArray) -> FloatArray:
+        """The weighted sum of the four terms (``terms``), w_sep·separation + w_coh·cohesion +
+        w_goal·steer + w_avoid·avoidance, (N, 2), before the norm cap."""
         t = self.terms(obs)
         return (
             self.w_sep * t["separation"]

@@ -108,6 +108,7 @@ class TaskError(FanOutError):
 
     @property
     def traceback(self) -> str:
+        """The cause's traceback as text, its chained causes included (see the class docstring)."""
         return "".join(traceback.format_exception(self.cause))
 
 
@@ -279,8 +280,8 @@ def fan_out(
         jobs: local processes (1: this process). Not with ``ray_address``.
         ray_address: run on Ray at this address instead (``"auto"``, ``"local"``, ...).
         progress: a tqdm bar (on stderr) over finished tasks.
-        desc, unit: the bar's description and unit; ``desc`` also begins the messages of
-            ``FanOutError``.
+        desc: the bar's description; it also begins the messages of ``FanOutError``.
+        unit: the bar's unit (what a task is called, e.g. ``"episode"``).
         label: a task's name in error messages.
 
     Raises:

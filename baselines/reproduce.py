@@ -106,6 +106,7 @@ SB_LABELS = ("SB = 2 d_u", "SB = 3.5 d_u", "SB = 6 d_u", "SB = 100 d_u")
 
 # ---- the plan ------------------------------------------------------------------------------
 def reproduce_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``swarm-env reproduce`` (one-line errors, exit status 2)."""
     p = Parser(
         prog="swarm-env reproduce",
         description="Rerun the paper's simulations (§5: Figs. 7-11) with the rule policy "
@@ -180,6 +181,7 @@ class ReproducePlan:
 
     @property
     def figdir(self) -> Path:
+        """The folder of the figures (``FIGURES``) inside ``out``."""
         return self.out / FIGURES
 
 

@@ -67,6 +67,7 @@ RULES = "rules"  # the default policy, whose folder name carries no policy part
 
 
 def run_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``swarm-env run`` (one-line errors, exit status 2)."""
     p = Parser(
         prog="swarm-env run",
         description="Run one policy (default: the paper's rule controller) on one scenario and "

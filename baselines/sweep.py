@@ -322,6 +322,7 @@ def episode_steps(texts: Sequence[str], scenarios: Sequence[str]) -> dict[str, i
 
 # ---- command line --------------------------------------------------------------------------
 def parser() -> argparse.ArgumentParser:
+    """The argument parser of ``swarm-env sweep`` (one-line errors, exit status 2)."""
     p = Parser(
         prog="swarm-env sweep",
         description="Run the rule controller over a grid of ControllerChoices and print one "
@@ -437,6 +438,7 @@ class SweepPlan:
 
     @property
     def steps(self) -> dict[str, int]:
+        """Each scenario's episode length (``max_cycles``), by scenario name."""
         return {s: kw["max_cycles"] for s, kw in self.env_of.items()}
 
 

@@ -40,6 +40,8 @@ USAGE = "usage: swarm-env {" + ",".join(COMMANDS) + "} [options]   (swarm-env CM
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The ``swarm-env`` entry point: run the subcommand ``argv`` names (default
+    ``sys.argv[1:]``) and return its exit status (2 for a bad input or an unknown command)."""
     args = list(sys.argv[1:] if argv is None else argv)
     if not args or args[0] in ("-h", "--help"):
         print(USAGE)

@@ -50,6 +50,7 @@ class Parser(argparse.ArgumentParser):
     """``argparse.ArgumentParser`` whose errors are one line (``prog: message``), exit 2."""
 
     def error(self, message: str) -> NoReturn:
+        """Print ``prog: message (see --help)`` on stderr and exit with status 2."""
         self.exit(2, f"{self.prog}: {message} (see --help)\n")
 
 
@@ -81,17 +82,17 @@ def _number(text: str, kind: type, what: str, ok: object) -> int | float:
 
 
 def nonnegative_int(text: str) -> int:
-    """argparse type: an int >= 0."""
+    """An argparse type: an int >= 0."""
     return int(_number(text, int, "an int >= 0", lambda v: v >= 0))
 
 
 def positive_int(text: str) -> int:
-    """argparse type: an int >= 1."""
+    """An argparse type: an int >= 1."""
     return int(_number(text, int, "an int >= 1", lambda v: v >= 1))
 
 
 def positive_float(text: str) -> float:
-    """argparse type: a finite number > 0."""
+    """An argparse type: a finite number > 0."""
     return float(_number(text, float, "a finite number > 0", lambda v: v > 0))
 
 

@@ -217,9 +217,11 @@ class FlockingEnv(ParallelEnv):
 
     # ---- PettingZoo API -------------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Box:
+        """The observation space of ``agent`` (one ``Box``, the same object for every agent)."""
         return self.observation_spaces[agent]
 
     def action_space(self, agent: str) -> spaces.Box:
+        """The action space of ``agent`` (one ``Box``, the same object for every agent)."""
         return self.action_spaces[agent]
 
     @property
@@ -230,6 +232,8 @@ class FlockingEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        """Start an episode, seeded by ``seed`` (``options={"positions": ...}`` places the
+        robots), and return every agent's observation and infos."""
         positions = reset_options(options)  # the rule of swarm_env.inputs, as the VecEnv's
         obs = self.world.reset(seed, positions)  # validates first: a refusal changes nothing
         self.agents = list(self.possible_agents)
@@ -238,6 +242,8 @@ class FlockingEnv(ParallelEnv):
         return dict(zip(self.agents, obs)), self._reset_infos()
 
     def step(self, actions: dict[str, Any]) -> StepDicts:
+        """Move the robots by ``actions`` and return PettingZoo's five per-agent dicts
+        (observations, rewards, terminations, truncations, infos)."""
         self.world.require_running()  # before the actions: after truncation agents is empty
         live = self._live_index()  # the agents acting in this step (None: all N)
         result = self.world.step(self.actions_to_array(actions))
@@ -449,6 +455,8 @@ class FlockingEnv(ParallelEnv):
         return bool(np.all((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)))
 
     def render(self) -> np.ndarray | None:
+        """The current frame as an RGB array (``render_mode="rgb_array"``) or shown in a window
+        (``"human"``, returning None); without a render mode, a warning and None."""
         self.world.require_reset("render()")  # as the docstring says, whatever the mode
         if self.render_mode is None:
             import gymnasium
@@ -468,6 +476,7 @@ class FlockingEnv(ParallelEnv):
         return None
 
     def close(self) -> None:
+        """Close the render window, if one is open."""
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None

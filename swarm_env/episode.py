@@ -31,7 +31,8 @@ class Policy(Protocol):
     then counts them per step (the rule controller has both).
     """
 
-    def __call__(self, observations: dict[str, np.ndarray], /) -> dict[str, Any]: ...
+    def __call__(self, observations: dict[str, np.ndarray], /) -> dict[str, Any]:
+        """The actions for the agents of ``observations``, keyed by agent."""
 
 
 PolicyFactory = Callable[[Any], Policy]
@@ -344,6 +345,8 @@ class _Film:
 
 
 def render_with(raw: Any, colors: np.ndarray | None, caption: str) -> np.ndarray:
+    """A frame of ``raw``'s current state (``raw.render_spec``), robots coloured by ``colors``,
+    captioned ``caption``."""
     from swarm_env.render import render_frame
 
     return render_frame(raw.render_spec(colors=colors, caption=caption))

@@ -202,27 +202,33 @@ class ObservationLayout:
 
     @property
     def goal(self) -> slice:
+        """The slice of the goal direction G in the observation."""
         return slice(0, 2)
 
     @property
     def neighbors(self) -> slice:
+        """The slice of the K neighbours' (x, y) in the observation."""
         return slice(2, 2 + 2 * self.n_neighbors)
 
     @property
     def neighbor_mask(self) -> slice:
+        """The slice of the neighbour mask (K values) in the observation."""
         start = 2 + 2 * self.n_neighbors
         return slice(start, start + self.n_neighbors)
 
     @property
     def lidar(self) -> slice:
+        """The slice of the L lidar ranges in the observation."""
         start = 2 + 3 * self.n_neighbors
         return slice(start, start + self.n_lidar_rays)
 
     @property
     def size(self) -> int:
+        """The observation's length, 2 + 3K + L."""
         return 2 + 3 * self.n_neighbors + self.n_lidar_rays
 
     def as_dict(self) -> dict[str, slice]:
+        """The four slices by name (``goal``, ``neighbors``, ``neighbor_mask``, ``lidar``)."""
         return {
             "goal": self.goal,
             "neighbors": self.neighbors,
@@ -495,10 +501,13 @@ class FlockingParams:
 
     @property
     def layout(self) -> ObservationLayout:
+        """The ``ObservationLayout`` of these parameters (K = ``n_neighbors``,
+        L = ``n_lidar_rays``)."""
         return ObservationLayout(self.n_neighbors, self.n_lidar_rays)
 
     @property
     def obs_dim(self) -> int:
+        """The length of a robot's observation, 2 + 3K + L (``layout.size``)."""
         return self.layout.size
 
     @property

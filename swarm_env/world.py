@@ -288,6 +288,8 @@ class FlockingWorld:
 
     @property
     def state_size(self) -> int:
+        """The length of ``state()``: the positions (2N), the axis G (2) and two per obstacle
+        vertex."""
         return 2 * self.n_robots + 2 + sum(2 * len(ob.vertices) for ob in self.scenario.obstacles)
 
     # ---- dynamics -------------------------------------------------------------------------

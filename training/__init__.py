@@ -1,4 +1,4 @@
-"""Training recipes for swarm_env. The subpackages are the map:
+"""Training recipes for swarm_env; the subpackages below are the map.
 
 - ``training.runs``: what every backend shares: the run's config (``TrainConfig``), its
   folder and ``status.json``, checkpoints, clean stops on SIGINT/SIGTERM.

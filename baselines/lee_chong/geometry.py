@@ -50,7 +50,8 @@ def as_points(z: ComplexArray) -> FloatArray:
 
 
 def unit_or(z: ComplexArray, fallback: ComplexArray | complex, eps: float) -> ComplexArray:
-    """z / |z|, or ``fallback`` where |z| <= eps (a zero vector has no direction)."""
+    """The unit vector z / |z|, or ``fallback`` where |z| <= eps (a zero vector has no
+    direction)."""
     length = np.abs(z)
     ok = length > eps
     if ok.all():  # the usual case: the same quotient, without the two selections

@@ -25,6 +25,8 @@ from training.bench.timing import cycling, rates, time_ppo_learn, timed
 
 
 def bench_vmas_flocking(n: int, target_s: float, repeats: int, seed: int = 0) -> dict[str, Any]:
+    """One row timing ``step()`` of VMAS's flocking scenario with ``n`` agents (one env on the
+    CPU, random joint actions): the median of ``repeats`` repeats of about ``target_s`` s."""
     import torch
     import vmas
 
@@ -52,6 +54,8 @@ def bench_vmas_flocking(n: int, target_s: float, repeats: int, seed: int = 0) ->
 
 
 def bench_mpe2_spread(n: int, target_s: float, repeats: int, seed: int = 0) -> dict[str, Any]:
+    """One row timing ``step()`` of MPE2's simple_spread with ``n`` agents (continuous random
+    actions): the median of ``repeats`` repeats of about ``target_s`` s."""
     from mpe2 import simple_spread_v3
 
     env = simple_spread_v3.parallel_env(N=n, continuous_actions=True, max_cycles=10**9)
@@ -77,7 +81,6 @@ def bench_sb3_supersuit_mpe2(
     route), SB3 defaults, one torch thread, as ``bench --ppo`` times ours. SuperSuit's
     ``ConcatVecEnv`` has no ``seed``, so PPO(seed=...) fails; the wrapper's ``seed`` is
     patched to reset with the seed (``training.sb3.supersuit_route`` explains the fault)."""
-
     import supersuit as ss
     import torch
     from mpe2 import simple_spread_v3
@@ -114,8 +117,8 @@ PEERS: dict[str, Callable[..., dict[str, Any]]] = {
 
 
 def _positive(kind: type[int] | type[float]) -> Callable[[str], Any]:
-    """argparse type: a finite ``kind`` > 0 (``swarm_env.clitools`` is not imported here, see
-    the module docstring)."""
+    """An argparse type: a finite ``kind`` > 0 (``swarm_env.clitools`` is not imported here,
+    see the module docstring)."""
 
     def parse(text: str) -> Any:
         try:

@@ -80,7 +80,7 @@ def merge_ppo_repeats(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def _batch_size(text: str) -> int:
-    """argparse type: a PPO minibatch size, an int >= 2 (SB3 refuses 1)."""
+    """An argparse type: a PPO minibatch size, an int >= 2 (SB3 refuses 1)."""
     value = positive_int(text)
     if value < 2:
         raise argparse.ArgumentTypeError(f"{text!r} is not an int >= 2")

@@ -103,7 +103,7 @@ ENV_OPTIONS = ("sensing_radius", "activation", "frame", "n_neighbors", "n_lidar_
 
 
 def _confidence(text: str) -> float:
-    """argparse type: a number strictly between 0 and 1."""
+    """An argparse type: a number strictly between 0 and 1."""
     value = positive_float(text)
     if value >= 1.0:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number in (0, 1)")
@@ -111,7 +111,7 @@ def _confidence(text: str) -> float:
 
 
 def neighbor_count(text: str) -> int | str:
-    """argparse type of ``--n-neighbors``: an int >= 1 (FlockingParams checks its range), or
+    """The argparse type of ``--n-neighbors``: an int >= 1 (FlockingParams checks its range), or
     ``"all"`` (K = n_robots − 1, as the env's ``n_neighbors="all"``)."""
     if text.strip().lower() == NEIGHBORS_ALL:
         return NEIGHBORS_ALL

@@ -40,6 +40,7 @@ from training.leaderboard.plan import EPISODES_FILE, Plan, load_plan
 
 # ---- the command ---------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``swarm-env leaderboard`` (one-line errors, exit status 2)."""
     p = Parser(
         prog="swarm-env leaderboard",
         description=__doc__.split("\n\n")[0] if __doc__ else None,

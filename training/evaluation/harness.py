@@ -209,7 +209,7 @@ def require_rliable() -> Any:
 def _stratified_interval(
     block: np.ndarray, confidence: float, n_resamples: int, seed: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """rliable's percentile stratified-bootstrap interval of the per-column IQM of
+    """The percentile stratified-bootstrap interval (rliable's) of the per-column IQM of
     ``block`` (every entry finite), drawn from the global generator seeded ``seed``."""
     rly = require_rliable()
     # The legacy global generator is what rliable draws from; there is no other way in.
@@ -565,6 +565,7 @@ class SpecFactory:
         return self._factory
 
     def __call__(self, env: Any) -> Policy:
+        """The policy for ``env``, from the factory (built on the first call, ``build``)."""
         return self.build()(env)
 
     def __getstate__(self) -> dict[str, str | None]:
@@ -770,7 +771,9 @@ def evaluate_policies(
         seeds: episode seeds, ints >= 0; every (policy, scenario) runs all of them.
         env_kwargs: ``FlockingParams`` keywords shared by all episodes (not ``scenario``).
         record_every: record the metrics every k steps (1: every step).
-        confidence: CI coverage. n_resamples, ci_seed: the bootstrap's (``bootstrap_ci``).
+        confidence: CI coverage.
+        n_resamples: the bootstrap's resamples (``bootstrap_ci``).
+        ci_seed: the seed of the bootstrap's generator (``bootstrap_ci``).
         progress: show a tqdm bar over episodes (on stderr).
         methods: method name -> the names of two or more ``policies`` that are its
             training seeds; each method is also summarised as the IQM across them

@@ -68,6 +68,7 @@ class Controller:
 
     @property
     def is_method(self) -> bool:
+        """Whether the row is a method (the specs of two or more training seeds), not one policy."""
         return len(self.specs) > 1
 
 

@@ -1,5 +1,7 @@
-"""What every training backend shares: a run's configuration, its folder and ``status.json``,
-and its clean stop on a signal. (Reading an SB3 checkpoint is ``training.sb3.checkpoints``.)
+"""What every training backend shares: a run's configuration, folder and clean stop.
+
+The configuration is validated, the folder holds ``status.json``, and the stop on a signal is
+clean. (Reading an SB3 checkpoint is ``training.sb3.checkpoints``.)
 
 - ``training.runs.config``: ``TrainConfig``, loaded from TOML and flags, validated.
 - ``training.runs.folder``: a run's folder, its files and its ``status.json``.

@@ -472,6 +472,7 @@ class TrainConfig:
 
     @property
     def default_run_name(self) -> str:
+        """The run's folder name when ``run_name`` is not set: ``SCENARIO_nN_sSEED``."""
         return f"{self.env['scenario']}_n{self.env['n_robots']}_s{self.seed}"
 
     # ---- conversions -------------------------------------------------------------------

@@ -188,6 +188,7 @@ class ProgressBarCallback(BaseCallback):
         self.close()
 
     def close(self) -> None:
+        """Close the bar, if it is open (done at the end of training too)."""
         if self.pbar is not None:
             self.pbar.close()
             self.pbar = None

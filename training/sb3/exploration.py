@@ -54,6 +54,8 @@ class SharedNoiseGaussian(DiagGaussianDistribution):
         self.share = float(share)
 
     def sample(self) -> torch.Tensor:
+        """Actions drawn as mean + std·noise, the noise sharing ``share`` of its variance within
+        each world (SB3's own draw if ``share`` is 0 or the rows are not whole worlds)."""
         mean, std = self.distribution.mean, self.distribution.stddev
         rows = mean.shape[0]
         if self.share == 0.0 or mean.dim() != 2 or rows % self.group != 0:

@@ -109,6 +109,8 @@ class NeighborAttentionExtractor(BaseFeaturesExtractor):
         self.keys_values2 = nn.Linear(e, 2 * e)
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        """The (batch, 4E) features [own token, c1, c2, masked mean of the tokens] of a batch
+        of observations."""
         k, at = self.n_neighbors, self.layout
         batch = observations.shape[0]
         goal = observations[:, at.goal]

@@ -69,12 +69,15 @@ class ResidualActions(VecEnvWrapper):
         self._obs: np.ndarray | None = None
 
     def reset(self) -> Any:
+        """Reset the wrapped VecEnv; its observations are kept for the base controller."""
         obs = self.venv.reset()
         assert isinstance(obs, np.ndarray)  # FlockingVecEnv's flat (num_envs, obs_dim) batch
         self._obs = obs
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
+        """Step the wrapped VecEnv with ``compose(base_act(obs), actions, scale)``, ``obs`` the
+        last observations and ``actions`` the (num_envs, 2) residuals."""
         if self._obs is None:
             raise RuntimeError("ResidualActions: step_async() before reset()")
         residual = np.asarray(actions, dtype=np.float64)
@@ -86,6 +89,8 @@ class ResidualActions(VecEnvWrapper):
         self.venv.step_async(compose(self.base_act(self._obs), residual, self.scale))
 
     def step_wait(self) -> VecEnvStepReturn:
+        """The wrapped VecEnv's step results; their observations are kept for the base
+        controller."""
         obs, rewards, dones, infos = self.venv.step_wait()
         assert isinstance(obs, np.ndarray)
         self._obs = obs

@@ -88,6 +88,7 @@ class FlockingTaskClass(TaskClass):
 
     @property
     def scenario(self) -> str:
+        """The scenario's name: the task's name in lower case."""
         return self.name.lower()
 
     def env_kwargs(self) -> dict[str, Any]:
@@ -104,6 +105,8 @@ class FlockingTaskClass(TaskClass):
         seed: int | None,
         device: Any,
     ) -> Callable[[], EnvBase]:
+        """A function making the TorchRL env of ``num_envs`` worlds, seeded ``seed + w``; the
+        config is checked now. Continuous actions only."""
         if not continuous_actions:
             raise ValueError("the flocking env has continuous actions only")
         kwargs = copy.deepcopy(self.env_kwargs())
@@ -111,21 +114,27 @@ class FlockingTaskClass(TaskClass):
         return lambda: FlockingTorchRLEnv(num_envs, device=device, seed=seed, **kwargs)
 
     def supports_continuous_actions(self) -> bool:
+        """True: the robots' actions are continuous."""
         return True
 
     def supports_discrete_actions(self) -> bool:
+        """False: the robots have no discrete actions."""
         return False
 
     def has_render(self, env: EnvBase) -> bool:
+        """False: BenchMARL is offered no rendering of these tasks."""
         return False
 
     def max_steps(self, env: EnvBase) -> int:
+        """The episode length: the config's ``max_cycles`` (else ``FlockingParams``' default)."""
         return int(self.env_kwargs().get("max_cycles", FlockingParams.from_kwargs().max_cycles))
 
     def group_map(self, env: EnvBase) -> dict[str, list[str]]:
+        """The env's agent groups: one, ``GROUP``, of every robot."""
         return dict(_base(env).group_map)
 
     def observation_spec(self, env: EnvBase) -> Composite:
+        """The spec of what the actor reads, ``(GROUP, "observation")``."""
         spec = env.full_observation_spec_unbatched
         group = spec[GROUP]
         return Composite(
@@ -133,21 +142,26 @@ class FlockingTaskClass(TaskClass):
         )
 
     def info_spec(self, env: EnvBase) -> Composite | None:
+        """The spec of the per-robot infos (reward terms and contact flag), ``(GROUP, "info")``."""
         spec = env.full_observation_spec_unbatched
         group = spec[GROUP]
         return Composite({GROUP: Composite({"info": group["info"]}, shape=group.shape)})
 
     def state_spec(self, env: EnvBase) -> Composite | None:
+        """The spec of the global state MAPPO's critic reads, ``"state"``."""
         return Composite({"state": env.full_observation_spec_unbatched["state"]})
 
     def action_spec(self, env: EnvBase) -> Composite:
+        """The env's full action spec (unbatched)."""
         return env.full_action_spec_unbatched
 
     def action_mask_spec(self, env: EnvBase) -> Composite | None:
+        """None: no action is ever masked."""
         return None
 
     @staticmethod
     def env_name() -> str:
+        """BenchMARL's name for this environment, ``"swarm_env"``."""
         return "swarm_env"
 
     @staticmethod
@@ -191,9 +205,12 @@ class FlockingTask(Task):
 
     @staticmethod
     def associated_class() -> type[TaskClass]:
+        """The ``TaskClass`` these tasks make: ``FlockingTaskClass``."""
         return FlockingTaskClass
 
     def get_task(self, config: dict[str, Any] | FlockingTaskConfig | None = None) -> TaskClass:
+        """This scenario's ``FlockingTaskClass`` with ``config`` (see the class docstring),
+        checked now."""
         if config is None:
             config = FlockingTaskConfig()
         if isinstance(config, FlockingTaskConfig):
