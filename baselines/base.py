@@ -63,6 +63,18 @@ def cap_norm(action: ArrayLike) -> NDArray[np.float32]:
     return (action / np.maximum(norm, 1.0)[:, None]).astype(np.float32)
 
 
+def cap_sum(base: ArrayLike, extra: np.ndarray) -> NDArray[np.float32]:
+    """``base + extra`` per row, scaled to norm at most 1 with its direction kept, float32:
+    (N, 2) -> (N, 2). A norm within 1e-6 of 1 is left to the world's own cap, so that a zero
+    ``extra`` passes a float32 ``base`` through bit for bit. The sum of a policy's action and
+    a correction: the residual policies' (``training.sb3.residual.compose``) and the rules'
+    constant push (``baselines.push``)."""
+    action = np.asarray(base, np.float64) + extra
+    norm = np.hypot(action[:, 0], action[:, 1])
+    divisor = np.where(norm > 1.0 + 1e-6, norm, 1.0)
+    return (action / divisor[:, None]).astype(np.float32)
+
+
 class BatchPolicy:
     """Base of every policy: subclasses write ``act``; see the module docstring."""
 

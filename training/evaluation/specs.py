@@ -52,6 +52,7 @@ BUILTIN_POLICIES = POLICIES
 """The policies a spec names with no prefix: ``baselines.registry.POLICIES`` (name -> entry)."""
 MODEL_PREFIX = "model:"
 RULES_PREFIX = "rules:"
+PUSH_PREFIX = "rules+push:"
 RLLIB_PREFIX = "rllib:"
 # A run folder's states (``status.json``) that leave no model.zip, as a message says them.
 UNFINISHED = {
@@ -364,6 +365,67 @@ def reading_policy(reading: str) -> PolicyFactory:
     return functools.partial(LeeChongPolicy, reading=reading)
 
 
+def _choice_values(spec: str, text: str) -> dict[str, Any]:
+    """``KEY=VALUE,...`` as keywords: an int, else a float, else the text. A malformed item
+    or a key given twice is a ``ValueError`` naming ``spec``."""
+    out: dict[str, Any] = {}
+    for item in text.split(","):
+        key, sep, value = (part.strip() for part in item.partition("="))
+        if not sep or not key or not value:
+            raise ValueError(f"policy {spec!r}: give KEY=VALUE,..., got {item!r}")
+        if key in out:
+            raise ValueError(f"policy {spec!r}: {key!r} given twice; give each once")
+        for kind in (int, float):
+            try:
+                out[key] = kind(value)
+                break
+            except ValueError:
+                continue
+        else:
+            out[key] = value
+    return out
+
+
+def rules_policy(text: str) -> PolicyFactory:
+    """``rules:READING`` (``reading_policy``) or ``rules:KEY=VALUE,...``: the rules under
+    the default reading with those ``ControllerChoices`` set (``rules:drift=0.5``), checked
+    here on the default env parameters."""
+    if "=" not in text:
+        return reading_policy(text)
+    from baselines import LeeChongPolicy
+
+    spec = RULES_PREFIX + text
+    choices = _choice_values(spec, text)
+    try:
+        LeeChongPolicy(params=FlockingParams(), **choices)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"policy {spec!r}: {e}") from None
+    return functools.partial(LeeChongPolicy, **choices)
+
+
+def pushed_rules_policy(spec: str) -> PolicyFactory:
+    """``rules+push:C``: the rules (default reading) plus a constant push of ``C`` (a
+    fraction of max_step, in [0, 1]) along each robot's sensed G (``baselines.push``), or
+    ``rules+push:C,KEY=VALUE,...`` with ``ControllerChoices`` set too."""
+    from baselines.push import PushedRulesPolicy
+
+    text = spec[len(PUSH_PREFIX) :]
+    head, _, rest = text.partition(",")
+    try:
+        push = float(head)
+    except ValueError:
+        raise ValueError(
+            f"policy {spec!r}: give {PUSH_PREFIX}C with C a number in [0, 1] (a fraction "
+            f"of a step), got {head!r}"
+        ) from None
+    choices = _choice_values(spec, rest) if rest else {}
+    try:
+        PushedRulesPolicy(params=FlockingParams(), push=push, **choices)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"policy {spec!r}: {e}") from None
+    return functools.partial(PushedRulesPolicy, push=push, **choices)
+
+
 def _tunable() -> list[str]:
     """The names of the policies of ``POLICIES`` that take ``NAME:KEY=VALUE,...``."""
     return [name for name, entry in POLICIES.items() if entry.tunable]
@@ -371,13 +433,16 @@ def _tunable() -> list[str]:
 
 def policy_from_spec(spec: str) -> PolicyFactory:
     """The factory of a policy named on the command line: a built-in name,
-    ``rules:READING``, ``olfati-saber:KEY=VALUE,...``, ``reynolds:KEY=VALUE,...``,
-    ``model:PATH``, a path ending in ``.zip`` or ``rllib:PATH``. Unknown names raise
-    ``ValueError``, missing model files ``FileNotFoundError``."""
+    ``rules:READING``, ``rules:KEY=VALUE,...``, ``rules+push:C``,
+    ``olfati-saber:KEY=VALUE,...``, ``reynolds:KEY=VALUE,...``, ``model:PATH``, a path
+    ending in ``.zip`` or ``rllib:PATH``. Unknown names raise ``ValueError``, missing model
+    files ``FileNotFoundError``."""
     if spec in BUILTIN_POLICIES:
         return builtin_policy(spec)
     if spec.startswith(RULES_PREFIX):
-        return reading_policy(spec[len(RULES_PREFIX) :])
+        return rules_policy(spec[len(RULES_PREFIX) :])
+    if spec.startswith(PUSH_PREFIX):
+        return pushed_rules_policy(spec)
     if spec.partition(":")[0] in _tunable():
         return tuned_policy(spec)
     if spec.startswith(RLLIB_PREFIX):
@@ -387,7 +452,7 @@ def policy_from_spec(spec: str) -> PolicyFactory:
     tuned = "".join(f"'{name}:KEY=VALUE,...', " for name in _tunable())
     raise ValueError(
         f"unknown policy {spec!r}; use one of {sorted(BUILTIN_POLICIES)}, "
-        f"'{RULES_PREFIX}READING', {tuned}"
+        f"'{RULES_PREFIX}READING', '{RULES_PREFIX}KEY=VALUE,...', '{PUSH_PREFIX}C', {tuned}"
         f"'{MODEL_PREFIX}PATH', a path ending in .zip or '{RLLIB_PREFIX}PATH'"
     )
 
@@ -439,9 +504,11 @@ def policy_name(spec: str) -> str:
     ``resolve_model_path`` (``training.rllib.resolve_checkpoint``)."""
     if spec in BUILTIN_POLICIES:
         return spec
-    if spec.startswith(RULES_PREFIX):
-        reading_policy(spec[len(RULES_PREFIX) :])  # refuses an unknown reading
-        return f"rules-{spec[len(RULES_PREFIX) :]}"
+    if spec.startswith((RULES_PREFIX, PUSH_PREFIX)):
+        policy_from_spec(spec)  # refuses an unknown reading, choice or push
+        head, _, text = spec.partition(":")
+        text = text.replace("=", "-").replace(",", "_")
+        return f"{head}-" + re.sub(r"[^A-Za-z0-9._-]+", "_", text)
     if spec.partition(":")[0] in _tunable():
         tuned_policy(spec)  # refuses a bad parameter
         name, _, text = spec.partition(":")

@@ -31,7 +31,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
-from baselines.base import BatchPolicy
+from baselines.base import BatchPolicy, cap_sum
 from baselines.lee_chong import LeeChongPolicy
 
 BaseAct = Callable[[np.ndarray], np.ndarray]
@@ -41,12 +41,10 @@ def compose(base: np.ndarray, residual: np.ndarray, scale: float) -> np.ndarray:
     """``cap(base + scale * clip(residual, -1, 1))`` per row, float32: (N, 2) -> (N, 2).
 
     The cap keeps the sum's direction (the world would otherwise clip each component first,
-    ``swarm_env.world``). It leaves a norm within 1e-6 of 1 to the world's own cap, so that a
-    zero residual passes the base's float32 action through bit for bit."""
-    action = np.asarray(base, np.float64) + scale * np.clip(residual, -1.0, 1.0)
-    norm = np.hypot(action[:, 0], action[:, 1])
-    divisor = np.where(norm > 1.0 + 1e-6, norm, 1.0)
-    return (action / divisor[:, None]).astype(np.float32)
+    ``swarm_env.world``): ``baselines.base.cap_sum``, which leaves a norm within 1e-6 of 1
+    to the world's own cap, so that a zero residual passes the base's float32 action
+    through bit for bit."""
+    return cap_sum(base, scale * np.clip(residual, -1.0, 1.0))
 
 
 class ResidualActions(VecEnvWrapper):
