@@ -78,6 +78,10 @@ class EpisodeRecord:
     behavior_totals: list[int] = field(default_factory=list)
     episode_reward: float = 0.0
     inside_obstacle: int = 0
+    # Over every step after the reset (not only the recorded ones), of the live robots:
+    # the smallest distance between two robots, and from a robot to an obstacle.
+    step_min_pair_distance: float = math.inf
+    step_min_obstacle_clearance: float = math.inf
     final_positions: np.ndarray | None = None  # world positions after the last step
 
     def append(
@@ -289,6 +293,10 @@ class _Recorder:
         world = raw.world  # live robots only: a failed one is out of the episode's measures
         live = world.positions if world.all_alive else world.positions[world.alive]
         rec.inside_obstacle += int(world.field.contains(live).sum())
+        rec.step_min_pair_distance = min(rec.step_min_pair_distance, M.min_pair_distance(live))
+        rec.step_min_obstacle_clearance = min(
+            rec.step_min_obstacle_clearance, M.obstacle_clearance(live, world.field.polygons)
+        )
         self.totals += counts
         if raw.t % self.every == 0 or raw.t in self.extra or done:
             rec.append(raw.metrics(), counts.tolist(), self._failure_change())

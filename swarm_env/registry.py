@@ -238,6 +238,19 @@ def _min_pair_distance(rec: EpisodeRecord) -> float:
     return float(np.min(rec.min_pair_distance))
 
 
+def _finite_or_nan(value: float) -> float:
+    """``value``, or NaN where it is infinite (no obstacle, fewer than two robots)."""
+    return float(value) if math.isfinite(value) else math.nan
+
+
+def _step_min_pair_distance(rec: EpisodeRecord) -> float:
+    return _finite_or_nan(rec.step_min_pair_distance)
+
+
+def _step_min_obstacle_clearance(rec: EpisodeRecord) -> float:
+    return _finite_or_nan(rec.step_min_obstacle_clearance)
+
+
 def _reached_90pct(rec: EpisodeRecord) -> float:
     return 0.0 if rec.time_to_arrival() is None else 1.0
 
@@ -346,6 +359,24 @@ _BUILTIN: tuple[EpisodeMetric, ...] = (
         "velocity mismatch, time-mean",
         "lower",
         time_mean("velocity_mismatch"),
+    ),
+    # Measured at every step after the reset, not only at the recorded states (issue 25):
+    # the closest two robots came, and the closest a robot came to an obstacle (NaN with
+    # no obstacle). Swarms over time sit beside the final count, so seed noise shows.
+    EpisodeMetric(
+        "step_min_pair_distance",
+        "min pair distance, every step after t = 0",
+        "higher",
+        _step_min_pair_distance,
+    ),
+    EpisodeMetric(
+        "step_min_obstacle_clearance",
+        "min obstacle clearance, every step",
+        "higher",
+        _step_min_obstacle_clearance,
+    ),
+    EpisodeMetric(
+        "time_mean_n_components", "swarms, time-mean", "lower", time_mean("n_components")
     ),
 )
 

@@ -142,9 +142,28 @@ def _bits(x: float) -> bytes:
 def test_episode_metrics_equal_the_harness_bit_for_bit(record: EpisodeRecord) -> None:
     mine = episode_metrics(record)
     theirs = _hand_written_episode_metrics(record)
-    assert list(mine) == list(theirs)
+    assert list(mine) == [*theirs, *ADDED]
     assert all(type(v) is float for v in mine.values())
+    mine = {k: v for k, v in mine.items() if k in theirs}
     assert {k: _bits(v) for k, v in mine.items()} == {k: _bits(v) for k, v in theirs.items()}
+
+
+def test_the_minima_are_over_every_step_after_the_reset() -> None:
+    """Recording every step, the per-step minima are the minima of the recorded states
+    after t = 0; recording every 10th, they see the steps in between too (never more)."""
+    env_kwargs = dict(scenario="fig7", n_robots=30, max_cycles=60)
+    every, _ = run_episode(env_kwargs, 3, LeeChongPolicy, record_every=1)
+    sparse, _ = run_episode(env_kwargs, 3, LeeChongPolicy, record_every=10)
+    assert every.step_min_pair_distance == min(every.min_pair_distance[1:])
+    assert every.step_min_obstacle_clearance == min(every.min_obstacle_clearance[1:])
+    assert sparse.step_min_pair_distance == every.step_min_pair_distance
+    assert sparse.step_min_pair_distance <= min(sparse.min_pair_distance[1:])
+    assert sparse.step_min_obstacle_clearance == every.step_min_obstacle_clearance
+    values = episode_metrics(sparse)
+    assert values["step_min_pair_distance"] == sparse.step_min_pair_distance
+    assert values["time_mean_n_components"] == np.mean(sparse.n_components[1:])
+    open_field, _ = run_episode(dict(scenario="open", n_robots=10, max_cycles=5), 0, _zero)
+    assert math.isnan(episode_metrics(open_field)["step_min_obstacle_clearance"])  # none
 
 
 def test_the_episodes_exercise_nan_and_both_arrival_branches() -> None:
@@ -165,10 +184,15 @@ def test_arrival_time_matches_the_harness_when_reached() -> None:
     )
 
 
+# The metrics added since the hand-written table (issue 25): measured at every step.
+ADDED = ("step_min_pair_distance", "step_min_obstacle_clearance", "time_mean_n_components")
+
+
 def test_the_table_is_the_harness_table() -> None:
+    """The hand-written table, then the metrics added since, in that order."""
     rows = [(m.key, m.label, m.better) for m in EPISODE_METRICS.values()]
-    assert rows == list(_HAND_WRITTEN_TABLE)
-    assert tuple(EPISODE_METRICS) == tuple(k for k, _, _ in _HAND_WRITTEN_TABLE)
+    assert rows[: len(_HAND_WRITTEN_TABLE)] == list(_HAND_WRITTEN_TABLE)
+    assert tuple(EPISODE_METRICS)[len(_HAND_WRITTEN_TABLE) :] == ADDED
 
 
 def test_series_are_the_record_fields() -> None:
@@ -313,3 +337,13 @@ def test_finite_mean() -> None:
     assert registry.finite_mean([1.0, math.nan, 3.0, math.inf]) == 2.0
     assert math.isnan(registry.finite_mean([math.nan]))
     assert math.isnan(registry.finite_mean([]))
+
+
+def test_every_metric_of_the_table_is_documented() -> None:
+    """docs/evaluation.md's table of metrics names every key of the registry."""
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "evaluation.md").read_text()
+    table = page[page.index("## Metrics") :]
+    missing = [k for k in EPISODE_METRICS if f"`{k}`" not in table]
+    assert not missing, f"docs/evaluation.md does not define {missing}"
