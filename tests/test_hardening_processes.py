@@ -497,7 +497,6 @@ def test_evaluate_jobs_2_refuses_a_model_changed_after_the_check(
     workers refuse it, and nothing is written."""
     run = tmp_path / "run"
     shutil.copytree(model_run, run)
-    from training import evaluation as ev
     from training.commands import evaluate as evaluate_cmd
 
     checked = evaluate_cmd.check_inputs
@@ -508,7 +507,7 @@ def test_evaluate_jobs_2_refuses_a_model_changed_after_the_check(
             f.write(b"\0")
         return inputs
 
-    monkeypatch.setattr(ev, "check_inputs", check_then_edit)
+    monkeypatch.setattr(evaluate_cmd, "check_inputs", check_then_edit)
     out = tmp_path / "ev"
     argv = ["--policies", f"model:{run}", "--n-seeds", "2", "--n-robots", "4"]
     argv += ["--max-cycles", "5", "--jobs", "2", "--no-plots", "--no-progress", "--out", str(out)]
