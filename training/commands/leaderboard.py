@@ -34,6 +34,7 @@ from training.leaderboard.episodes import (
     spec_fingerprint,
     stale_episodes,
 )
+from training.leaderboard.frontier import plot_frontier
 from training.leaderboard.page import format_page, plot_axis
 from training.leaderboard.plan import EPISODES_FILE, Plan, load_plan
 
@@ -77,6 +78,11 @@ def plot_paths(plan: Plan) -> list[Path]:
     return [plan.out / f"robustness_{a.option}.png" for a in plan.axes]
 
 
+def frontier_paths(plan: Plan) -> list[Path]:
+    """The frontier plots the command writes, one per ``[[frontier]]``, in ``out``."""
+    return [plan.out / f"frontier_{i + 1}_{f.scenario}.png" for i, f in enumerate(plan.frontiers)]
+
+
 def _writable_folder(folder: Path, what: str) -> None:
     try:
         check_writable(folder, what)
@@ -90,7 +96,7 @@ def check_outputs(plan: Plan) -> None:
     the page a file of its own in a folder that can be made. Run before the first
     episode; creates nothing."""
     where, page = plan.source, plan.page
-    files = [plan.out / EPISODES_FILE, *plot_paths(plan)]
+    files = [plan.out / EPISODES_FILE, *plot_paths(plan), *frontier_paths(plan)]
     for f in (plan.out, *files):
         if page.resolve() == f.resolve():
             raise ValueError(f"{where}: page {page} is {f}, which the command writes in out")
@@ -174,13 +180,18 @@ def _write_page(
     plots = [
         plot_axis(plan, a, episodes, p) for a, p in zip(plan.axes, plot_paths(plan), strict=True)
     ]
+    frontiers = [
+        plot_frontier(plan, f, episodes, p)
+        for f, p in zip(plan.frontiers, frontier_paths(plan), strict=True)
+    ]
     command = "swarm-env leaderboard " + " ".join(
         ["--config", str(args.config)] + (["--jobs", str(args.jobs)] if args.jobs > 1 else [])
     )
-    text = format_page(plan, episodes, command, plots)
+    text = format_page(plan, episodes, command, plots, frontiers)
     plan.page.parent.mkdir(parents=True, exist_ok=True)
     plan.page.write_text(text, encoding="utf-8")
-    print(f"wrote {plan.page} and {plan.out}/ ({len(plots)} robustness plots)")
+    also = f", {len(frontiers)} frontier plots" if frontiers else ""
+    print(f"wrote {plan.page} and {plan.out}/ ({len(plots)} robustness plots{also})")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

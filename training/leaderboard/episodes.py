@@ -40,9 +40,11 @@ def episode_key(spec: str, scenario: str, env: Mapping[str, Any], seed: int, eve
 
 
 def page_metrics(plan: Plan) -> tuple[str, ...]:
-    """The metric keys the page reads from every row: the tables', the curves' and, with a
-    claim, those of the claim's rule."""
+    """The metric keys the page reads from every row: the tables', the curves', the
+    frontiers' and, with a claim, those of the claim's rule."""
     keys = [m.key for m in (*plan.metrics, *plan.curve_metrics)]
+    for f in plan.frontiers:
+        keys += [m.key for m in (f.x, f.y, *f.also)]
     return tuple(dict.fromkeys([*keys, *(CLAIM_METRICS if plan.claims else ())]))
 
 

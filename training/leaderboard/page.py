@@ -18,6 +18,7 @@ from training.evaluation.harness import (
     iqm_ci,
 )
 from training.leaderboard.episodes import episode_key
+from training.leaderboard.frontier import frontier_section
 from training.leaderboard.plan import (
     CLAIM_METRICS,
     EPISODES_FILE,
@@ -237,9 +238,14 @@ def _env_text(env: Mapping[str, Any]) -> str:
 
 
 def format_page(
-    plan: Plan, episodes: Mapping[str, Any], command: str, plots: Sequence[Path]
+    plan: Plan,
+    episodes: Mapping[str, Any],
+    command: str,
+    plots: Sequence[Path],
+    frontier_plots: Sequence[Path] = (),
 ) -> str:
-    """The markdown page (``docs/leaderboard.md``)."""
+    """The markdown page (``docs/leaderboard.md``); ``plots`` are the robustness axes',
+    ``frontier_plots`` the frontiers'."""
     commits = sorted({str(r.get("commit", "unknown")) for r in episodes.values()})
     lines = [
         "# Leaderboard",
@@ -305,6 +311,7 @@ def format_page(
             *(f"- {e}" for e in evidence),
             "",
         ]
+    lines += frontier_section(plan, episodes, frontier_plots, _rel)
     return "\n".join(lines).rstrip() + "\n"
 
 

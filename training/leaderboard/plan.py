@@ -96,6 +96,20 @@ class Claim:
 
 
 @dataclass(frozen=True)
+class Frontier:
+    """The hand-made controls' frontier on ``scenario``, in the plane of metrics ``x`` and
+    ``y``, with the ``judged`` controllers placed on it (``training.leaderboard.frontier``)."""
+
+    scenario: str
+    x: EpisodeMetric
+    y: EpisodeMetric
+    controls: tuple[str, ...]
+    judged: tuple[str, ...]
+    also: tuple[EpisodeMetric, ...]
+    label: str
+
+
+@dataclass(frozen=True)
 class Plan:
     """A validated leaderboard plan (``load_plan``)."""
 
@@ -111,6 +125,7 @@ class Plan:
     curve_metrics: tuple[EpisodeMetric, ...]
     axes: tuple[Axis, ...] = ()
     claims: tuple[Claim, ...] = ()
+    frontiers: tuple[Frontier, ...] = ()
 
     def cells(self) -> list[tuple[str, dict[str, Any], tuple[int, ...]]]:
         """Every (scenario, env keywords, seeds) the plan runs each controller on."""
@@ -128,7 +143,7 @@ class Plan:
 # plan file, the entry (``claim 2``) and the key.
 Check = Callable[[str, Any], Any]
 _REQUIRED = object()
-_TABLES = ("controller", "robustness", "claim")
+_TABLES = ("controller", "robustness", "claim", "frontier")
 _line = functools.partial(as_str, one_line=True)
 
 
@@ -223,6 +238,41 @@ _AXIS_KEYS: dict[str, tuple[Check, Any]] = {
     "env": (_env, {}),
     "label": (_line, None),  # the option
 }
+
+
+def _metric(name: str, value: object) -> EpisodeMetric:
+    return EPISODE_METRICS[as_known(name, value, EPISODE_METRICS, noun="metric")]
+
+
+def _frontier_keys(names: Sequence[str], scenarios: Sequence[str]) -> dict[str, tuple[Check, Any]]:
+    def controllers(name: str, value: object) -> tuple[str, ...]:
+        choice = functools.partial(as_choice, choices=names)
+        return tuple(as_list(name, value, choice, unique=True, allowed="controller names"))
+
+    return {
+        "scenario": (functools.partial(as_choice, choices=scenarios), _REQUIRED),
+        "x": (_metric, "final_goal_progress"),
+        "y": (_metric, "final_one_swarm"),
+        "controls": (controllers, _REQUIRED),
+        "judged": (controllers, None),  # every controller that is not a control
+        "also": (_metrics, ["final_distance_matrix_error"]),
+        "label": (_line, None),
+    }
+
+
+def _frontiers(
+    raw: Mapping[str, Any], source: str, controllers: Sequence[Controller], scenarios: Sequence[str]
+) -> tuple[Frontier, ...]:
+    names = [c.name for c in controllers]
+    out = []
+    for i, f in enumerate(_entries(raw, "frontier", source, _frontier_keys(names, scenarios))):
+        judged = f["judged"] or tuple(n for n in names if n not in f["controls"])
+        both = sorted(set(judged) & set(f["controls"]))
+        if both:
+            raise ValueError(f"{source}: frontier {i + 1}: {both} both a control and judged")
+        label = f["label"] or f"the frontier on {f['scenario']}"
+        out.append(Frontier(f["scenario"], f["x"], f["y"], f["controls"], judged, f["also"], label))
+    return tuple(out)
 
 
 def _claim_keys(names: Sequence[str], options: Sequence[str]) -> dict[str, tuple[Check, Any]]:
@@ -321,7 +371,15 @@ def plan_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Plan:
     axes = _axes(raw, source, top["seeds"])
     keys = _claim_keys([c.name for c in controllers], [a.option for a in axes])
     claims = tuple(Claim(**c) for c in _entries(raw, "claim", source, keys))
-    plan = Plan(source=source, controllers=controllers, axes=axes, claims=claims, **top)
+    frontiers = _frontiers(raw, source, controllers, top["scenarios"])
+    plan = Plan(
+        source=source,
+        controllers=controllers,
+        axes=axes,
+        claims=claims,
+        frontiers=frontiers,
+        **top,
+    )
     _check_envs(plan)
     return plan
 

@@ -1,0 +1,220 @@
+"""The bar a learned method must pass: the frontier that hand-made controls trace.
+
+A leaderboard plan's ``[[frontier]]`` names controllers that are controls: the rules
+swept over their own drift (``rules:drift=D``), or with a constant push along G
+(``rules+push:C``). It also names a plane of two metrics, by default progress along G
+against the fraction of episodes that end as one swarm. Every control is a point in that
+plane, its mean over the plan's seeds on the frontier's scenario. A judged controller
+counts as better only if it lies beyond the controls' frontier: no control is at least as
+good on both metrics (``dominated_by``). So at equal cohesion it must go further, and at
+equal speed it must be more cohesive. The page shows the plot and a table, each point
+with its interval, and the verdicts are of the means.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from swarm_env.registry import EpisodeMetric
+from swarm_env.tables import format_interval
+from training.evaluation.harness import MetricSummary
+from training.leaderboard.plan import Controller, Frontier, Plan
+
+
+def _controller(plan: Plan, name: str) -> Controller:
+    return next(c for c in plan.controllers if c.name == name)
+
+
+def _oriented(value: float, metric: EpisodeMetric) -> float:
+    """``value`` with higher better (a lower-is-better metric negated)."""
+    return -value if metric.better == "lower" else value
+
+
+def dominated_by(
+    point: Mapping[str, MetricSummary],
+    controls: Mapping[str, Mapping[str, MetricSummary]],
+    x: EpisodeMetric,
+    y: EpisodeMetric,
+) -> list[str]:
+    """The controls at least as good as ``point`` on both ``x`` and ``y`` (their means, in
+    each metric's better direction); [] if ``point`` lies beyond the frontier."""
+    px, py = _oriented(point[x.key].mean, x), _oriented(point[y.key].mean, y)
+    return [
+        name
+        for name, c in controls.items()
+        if _oriented(c[x.key].mean, x) >= px and _oriented(c[y.key].mean, y) >= py
+    ]
+
+
+def frontier_scores(
+    plan: Plan, frontier: Frontier, episodes: Mapping[str, Any]
+) -> dict[str, dict[str, MetricSummary] | None]:
+    """Every control's and judged controller's scores on the frontier's scenario (``None``
+    for a controller whose episodes are not all on file yet)."""
+    from training.leaderboard.page import score
+
+    metrics = [frontier.x, frontier.y, *frontier.also]
+    return {
+        name: score(
+            plan,
+            _controller(plan, name),
+            frontier.scenario,
+            plan.env,
+            plan.seeds,
+            episodes,
+            metrics,
+        )
+        for name in (*frontier.controls, *frontier.judged)
+    }
+
+
+def frontier_table(plan: Plan, frontier: Frontier, episodes: Mapping[str, Any]) -> list[str]:
+    """The markdown lines of the frontier's table: each controller's point, and the verdict
+    on each judged one."""
+    scores = frontier_scores(plan, frontier, episodes)
+    controls = {n: s for n in frontier.controls if (s := scores[n]) is not None}
+    metrics = [frontier.x, frontier.y, *frontier.also]
+    header = ["controller", "role", *(m.label + _arrow(m) for m in metrics), "verdict"]
+    lines = ["| " + " | ".join(header) + " |", "|---|---" + "|---:" * len(metrics) + "|---|"]
+    for name in (*frontier.controls, *frontier.judged):
+        s = scores[name]
+        c = _controller(plan, name)
+        role = "control" if name in frontier.controls else "judged"
+        if s is None:
+            cells = ["not run yet"] * len(metrics)
+            verdict = ""
+        else:
+            cells = [_cell(s[m.key]) for m in metrics]
+            verdict = "" if role == "control" else _verdict(s, controls, frontier)
+        lines.append("| " + " | ".join([c.label, role, *cells, verdict]) + " |")
+    return lines
+
+
+def _verdict(
+    point: Mapping[str, MetricSummary],
+    controls: Mapping[str, Mapping[str, MetricSummary]],
+    frontier: Frontier,
+) -> str:
+    if len(controls) < len(frontier.controls):
+        return "not judged yet (controls not all run)"
+    beaten = dominated_by(point, controls, frontier.x, frontier.y)
+    if not beaten:
+        return "**beyond the frontier**"
+    return "within: " + ", ".join(f"`{n}`" for n in beaten) + " at least as good on both"
+
+
+def _cell(v: MetricSummary) -> str:
+    return format_interval(v.mean, v.low, v.high, v.n)
+
+
+def _arrow(m: EpisodeMetric) -> str:
+    return f" {m.arrow}" if m.arrow else ""
+
+
+def plot_frontier(plan: Plan, frontier: Frontier, episodes: Mapping[str, Any], path: Path) -> Path:
+    """The plane of ``x`` and ``y``: the controls as points joined in order of ``x``, with
+    their intervals, and every judged controller as a marker with its intervals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scores = frontier_scores(plan, frontier, episodes)
+    x, y = frontier.x, frontier.y
+    fig, ax = plt.subplots(figsize=(7.5, 5.2))
+    controls = [(n, s) for n in frontier.controls if (s := scores[n]) is not None]
+    controls.sort(key=lambda ns: ns[1][x.key].mean)
+    if controls:
+        ax.plot(
+            [s[x.key].mean for _, s in controls],
+            [s[y.key].mean for _, s in controls],
+            "-",
+            color="0.6",
+            zorder=1,
+        )
+    for name, s in controls:
+        _point(ax, s, x, y, color="0.35", marker="o", label=None)
+        ax.annotate(
+            _controller(plan, name).label,
+            (s[x.key].mean, s[y.key].mean),
+            fontsize=7,
+            color="0.3",
+            xytext=(4, -9),
+            textcoords="offset points",
+        )
+    cmap = plt.get_cmap("tab10")
+    for k, name in enumerate(frontier.judged):
+        s = scores[name]
+        if s is not None:
+            label = _controller(plan, name).label
+            _point(ax, s, x, y, color=cmap(k % 10), marker="D", label=label)
+    ax.set_xlabel(x.label + _arrow(x))
+    ax.set_ylabel(y.label + _arrow(y))
+    ax.set_title(
+        f"{frontier.label}: {plan.env.get('n_robots', '')} robots, {len(plan.seeds)} seeds "
+        "(grey: the hand-made controls)",
+        fontsize=9,
+    )
+    ax.grid(alpha=0.3)
+    if frontier.judged:
+        ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _point(
+    ax: Any,
+    s: Mapping[str, MetricSummary],
+    x: EpisodeMetric,
+    y: EpisodeMetric,
+    *,
+    color: Any,
+    marker: str,
+    label: str | None,
+) -> None:
+    sx, sy = s[x.key], s[y.key]
+    ax.errorbar(
+        [sx.mean],
+        [sy.mean],
+        xerr=[[sx.mean - sx.low], [sx.high - sx.mean]],
+        yerr=[[sy.mean - sy.low], [sy.high - sy.mean]],
+        fmt=marker,
+        color=color,
+        ms=5,
+        capsize=2,
+        lw=0.8,
+        label=label,
+        zorder=2,
+    )
+
+
+def frontier_section(
+    plan: Plan, episodes: Mapping[str, Any], plots: Sequence[Path], rel: Any
+) -> list[str]:
+    """The page's lines for every frontier: the rule, the plot and the table."""
+    if not plan.frontiers:
+        return []
+    lines = [
+        "",
+        "## The frontier of the hand-made controls",
+        "",
+        "A judged controller counts as better only if no control is at least as good on both "
+        "axes (their means over the seeds): further at equal cohesion, or more cohesive at "
+        "equal speed (`training.leaderboard.frontier.dominated_by`). Intervals as in the "
+        "tables above.",
+    ]
+    for frontier, plot in zip(plan.frontiers, plots, strict=True):
+        lines += [
+            "",
+            f"### {frontier.label}",
+            "",
+            f"![{frontier.label}]({rel(plan.page, plot)})",
+            "",
+            *frontier_table(plan, frontier, episodes),
+        ]
+    return lines
