@@ -179,3 +179,32 @@ def test_a_bad_residual_table_beside_a_model_is_refused(residual_run: Path, tmp_
     (bad / "config.toml").write_text(text.replace('base = "rules"', 'base = "boids"'))
     with pytest.raises(ValueError, match=r"\[residual\]"):
         policy_from_spec(f"model:{bad}")
+
+
+def test_a_bare_ppo_load_of_a_residual_model_refuses_to_act_alone(residual_run: Path) -> None:
+    """The zip names ResidualMlpPolicy: PPO.load works, predict says how to load it right,
+    and the spec loader (which adds the rules) acts."""
+    from stable_baselines3 import PPO
+
+    from training.sb3.residual import ResidualMlpPolicy
+
+    model = PPO.load(str(residual_run / "model.zip"), device="cpu")
+    assert type(model.policy) is ResidualMlpPolicy
+    obs = np.zeros((3, *model.observation_space.shape), dtype=np.float32)
+    with pytest.raises(RuntimeError, match=r"residual on the rule controller.*policy_from_spec"):
+        model.predict(obs, deterministic=True)
+    env = flocking_v0.parallel_env(scenario="fig7", n_robots=4)
+    policy = policy_from_spec(f"model:{residual_run}")(env)
+    obs_dict, _ = env.reset(seed=2)
+    assert set(policy(obs_dict)) == set(obs_dict)
+
+
+def test_a_plain_run_still_saves_mlp_policy(tmp_path: Path) -> None:
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    out = tmp_path / "runs"
+    argv = [*TINY, f"--output-dir={out}", "--run-name=plain", "--total-timesteps=128"]
+    assert main([*argv, "--set=checkpoint_every=0"]) == 0
+    model = PPO.load(str(out / "plain" / "model.zip"), device="cpu")
+    assert type(model.policy) is ActorCriticPolicy

@@ -229,6 +229,9 @@ def model_policy(spec: str) -> PolicyFactory:
     warn_once = mismatch_warning(spec, config)
     residual = residual_config(spec, config)
 
+    if residual.base:
+        model.policy.with_base = True  # a ResidualMlpPolicy acts once the rules are beside it
+
     def factory(env: Any) -> Policy:
         warn_once(env)
         learned = SB3Policy(model, env, name=spec)

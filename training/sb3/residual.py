@@ -28,6 +28,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
@@ -35,6 +36,33 @@ from baselines.base import BatchPolicy, cap_sum
 from baselines.lee_chong import LeeChongPolicy
 
 BaseAct = Callable[[np.ndarray], np.ndarray]
+
+ALONE = (
+    "this model is a residual on the rule controller: its network gives only the correction "
+    "r, and acting with it alone is not the policy it was trained as (a = cap(rules + "
+    "scale * r)). Load it as a policy with training.evaluation.specs.policy_from_spec("
+    "'model:PATH'), or swarm-env evaluate/run --policy model:PATH, which read the [residual] "
+    "table of the run's config.toml"
+)
+"""What ``ResidualMlpPolicy.predict`` says to a caller that loaded the model bare."""
+
+
+class ResidualMlpPolicy(ActorCriticPolicy):
+    """SB3's ``MlpPolicy`` for a residual run, saved as such in the model zip, so that a bare
+    ``PPO.load(...).predict(...)`` is refused with ``ALONE`` instead of acting as the
+    correction alone. Training never calls ``predict`` (PPO samples through ``forward``);
+    ``training.evaluation.specs.model_policy`` composes the rules with it and sets
+    ``with_base`` before it acts. Models saved before this class existed are plain
+    ``MlpPolicy`` zips: docs/policies.md says how to load every residual model."""
+
+    with_base = False
+    """Set by the loader that adds the rules; until then ``predict`` refuses."""
+
+    def predict(self, *args: Any, **kwargs: Any) -> Any:
+        """``ActorCriticPolicy.predict``, once a loader has put the rules beside it."""
+        if not self.with_base:
+            raise RuntimeError(ALONE)
+        return super().predict(*args, **kwargs)
 
 
 def compose(base: np.ndarray, residual: np.ndarray, scale: float) -> np.ndarray:

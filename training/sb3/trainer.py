@@ -48,7 +48,7 @@ from training.sb3.checkpoints import init_weights, load_model
 from training.sb3.exploration import install_shared_exploration
 from training.sb3.features import NeighborAttentionExtractor
 from training.sb3.imitation import FreezeActor, TeacherRegulariser, dagger, imitation_summary
-from training.sb3.residual import ResidualActions
+from training.sb3.residual import ResidualActions, ResidualMlpPolicy
 from training.sb3.vec_env import FlockingVecEnv
 
 TB_NAME = "PPO"
@@ -94,7 +94,8 @@ def make_model(cfg: TrainConfig, venv: VecMonitor) -> PPO:
     """A fresh PPO (CPU) with ``cfg.ppo`` and ``cfg.policy``; ``train`` gives it its logger."""
     p = cfg.ppo
     return PPO(
-        "MlpPolicy",
+        # A residual run saves its policy as such: a bare PPO.load of it refuses to act alone.
+        ResidualMlpPolicy if cfg.residual.base else "MlpPolicy",
         venv,
         learning_rate=p.learning_rate,
         n_steps=p.n_steps,
