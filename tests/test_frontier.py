@@ -119,3 +119,14 @@ def test_the_page_plots_the_frontier_and_judges_each_controller(tmp_path: Path) 
         assert ("beyond the frontier" in row) == (not beaten), row
     zero = next(line for line in page.splitlines() if line.startswith("| zero | judged"))
     assert "within" in zero  # it does not move: every control goes at least as far
+
+
+def test_the_committed_frontier_plan_loads_with_20_seeds_fixed_before_the_runs() -> None:
+    plan = load_plan(Path(__file__).resolve().parents[1] / "configs" / "frontier.toml")
+    assert len(plan.seeds) == 20 and len(set(plan.seeds)) == 20
+    assert plan.env == {"n_robots": 100, "max_cycles": 1000}
+    assert [f.scenario for f in plan.frontiers] == ["fig7", "fig9"]
+    for f in plan.frontiers:
+        specs = [c.specs[0] for c in plan.controllers if c.name in f.controls]
+        assert "rules" in specs and any(s.startswith("rules+push:") for s in specs)
+        assert any(s.startswith("rules:drift=") for s in specs)

@@ -638,3 +638,16 @@ def test_a_child_stopped_or_killed_from_outside_makes_the_exit_status_one() -> N
     assert exit_status([finished, killed], stopped_by=None) == 1
     assert exit_status([finished, finished], stopped_by=None) == 0
     assert exit_status([finished, killed], stopped_by=signal.SIGINT) == 130
+
+
+def test_the_budget_is_stated_three_ways() -> None:
+    from training.runs.config import TrainConfig
+
+    cfg = TrainConfig(
+        total_timesteps=1_000_000, n_worlds=8, env={"n_robots": 20, "max_cycles": 500}
+    )
+    assert cfg.budget() == (
+        "1,000,000 robot-steps = 6,250 steps of each of 8 worlds of 20 robots "
+        "= 100.0 episodes of 500 steps"
+    )
+    assert cfg.budget(16_000).startswith("16,000 robot-steps = 100 steps of each")

@@ -24,12 +24,13 @@ from training.runs.folder import choose_run_dir
 from training.sb3.supersuit_route import make_supersuit_vec_env
 from training.sb3.trainer import train
 
-# The training configs; configs/leaderboard.toml is the leaderboard's plan, not a training
-# config (tests/test_leaderboard.py loads it).
+# The training configs; configs/leaderboard.toml and configs/frontier.toml are leaderboard
+# plans, not training configs (tests/test_leaderboard.py and test_frontier.py load them).
+PLANS = ("leaderboard.toml", "frontier.toml")
 CONFIGS = sorted(
     p
     for p in glob.glob(str(Path(__file__).resolve().parents[1] / "configs" / "*.toml"))
-    if Path(p).name != "leaderboard.toml"
+    if Path(p).name not in PLANS
 )
 
 

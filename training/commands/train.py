@@ -639,6 +639,7 @@ def main_seeds(args: argparse.Namespace) -> int:
 
 def run_plan(plan: Plan, ray_address: str | None = None) -> None:
     """Train ``plan`` with its config's backend (``training.runs.backends``)."""
+    print(f"budget: {plan.cfg.budget()}", flush=True)
     get_backend(plan.cfg.backend).train(
         plan.cfg,
         plan.run_dir,

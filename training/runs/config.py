@@ -470,6 +470,18 @@ class TrainConfig:
         """SB3 sub-envs: one per robot of every world."""
         return self.n_worlds * self.params.n_robots
 
+    def budget(self, timesteps: int | None = None) -> str:
+        """``timesteps`` (default ``total_timesteps``) stated three ways: robot-steps (SB3's
+        and RLlib's timesteps: one per robot per step), steps of each world, and episodes."""
+        t = self.total_timesteps if timesteps is None else int(timesteps)
+        robots, worlds = self.params.n_robots, self.n_worlds
+        world_steps = t / (robots * worlds)
+        episodes = world_steps * worlds / self.params.max_cycles
+        return (
+            f"{t:,} robot-steps = {world_steps:,.0f} steps of each of {worlds} worlds of "
+            f"{robots} robots = {episodes:,.1f} episodes of {self.params.max_cycles} steps"
+        )
+
     @property
     def default_run_name(self) -> str:
         """The run's folder name when ``run_name`` is not set: ``SCENARIO_nN_sSEED``."""
