@@ -247,7 +247,7 @@ class FlockingEnv(ParallelEnv):
         self.world.require_running()  # before the actions: after truncation agents is empty
         live = self._live_index()  # the agents acting in this step (None: all N)
         result = self.world.step(self.actions_to_array(actions))
-        obs, rewards, terminations, truncations, infos = self._outputs(result, live)
+        obs, rewards, terminations, truncations, infos = self.outputs(result, live)
         if result.ended:
             self.agents = []
         elif result.failed.any():  # only then does the agent list change
@@ -262,9 +262,10 @@ class FlockingEnv(ParallelEnv):
             return None
         return np.flatnonzero(self.world.alive)
 
-    def _outputs(self, result: StepResult, live: np.ndarray | None) -> StepDicts:
+    def outputs(self, result: StepResult, live: np.ndarray | None = None) -> StepDicts:
         """The world's step result as PettingZoo's five per-agent dicts, over the agents that
-        acted (``live``: their indices, None for all)."""
+        acted (``live``: their indices, None for all): ``step``'s adapter from the world's
+        arrays, public so that ``swarm-env bench`` times it as ``step`` runs it."""
         agents = self.agents
         truncated = result.truncated
         if live is None:

@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from swarm_env import cli
@@ -445,3 +446,21 @@ def test_the_ratio_line_compares_the_batched_torchrl_env_with_the_raw_vecenv() -
     rows = [row("vecenv", 400_000.0), row("torchrl", 300_000.0)]
     report = bench_report.markdown_report(rows, meta, "swarm-env bench --only adapters")
     assert "- Adapters, 4 × 100 robots: the batched TorchRL env **0.75×** the raw" in report
+
+
+def test_the_timed_adapter_builds_the_dicts_of_every_robot() -> None:
+    """The adapter part of the split times what step does: dicts over all N agents (it once
+    passed live=False, which built them over none)."""
+    from swarm_env import flocking_v0
+
+    env = flocking_v0.parallel_env(n_robots=7, scenario="fig7", max_cycles=50)
+    env.reset(seed=0)
+    raw = env.unwrapped
+    actions = np.zeros((7, 2))
+    result = raw.world.step(actions)
+    obs, rewards, terminations, truncations, infos = measure.adapt(
+        raw, dict(zip(env.agents, actions)), result
+    )
+    for d in (obs, rewards, terminations, truncations, infos):
+        assert list(d) == env.agents
+    np.testing.assert_array_equal(np.stack(list(obs.values())), result.observations)

@@ -63,6 +63,14 @@ def bench_env_step(
     }
 
 
+def adapt(raw: Any, action_dict: dict[str, Any], result: Any) -> Any:
+    """What ``FlockingEnv.step`` does around the world's step, as ``bench_split`` times it:
+    the actions' dict to an array, and the result to the five per-agent dicts (over every
+    robot: ``live`` None, as ``step`` passes while no robot has failed)."""
+    raw.actions_to_array(action_dict)
+    return raw.outputs(result, None)
+
+
 def bench_split(n_robots: int, scenario: str, target_s: float, repeats: int) -> dict[str, Any]:
     """Where a step's time goes, each part timed alone on one state with the code
     ``step()`` runs: sensing, dynamics (obstacle pushes and cuts), reward, the PettingZoo
@@ -89,8 +97,7 @@ def bench_split(n_robots: int, scenario: str, target_s: float, repeats: int) -> 
         world.move(disp)
 
     def adapter() -> None:
-        raw.actions_to_array(action_dict)
-        raw._outputs(result, False)
+        adapt(raw, action_dict, result)
 
     parts = {
         "sensing": world.observe,
