@@ -54,7 +54,7 @@ def base_plan(tmp_path: Path) -> dict:
             {"name": "zero", "specs": ["zero"]},
             {"name": "goal", "specs": ["goal"]},
         ],
-        "frontier": [{"scenario": "open", "controls": ["rules", "push"]}],
+        "frontier": [{"scenario": "open", "controls": ["rules", "push"], "baseline": "rules"}],
     }
 
 
@@ -64,6 +64,7 @@ def test_the_plan_reads_a_frontier_with_its_defaults(tmp_path: Path) -> None:
     assert (f.x.key, f.y.key) == ("final_goal_progress", "final_one_swarm")
     assert f.judged == ("zero", "goal")  # every controller that is not a control
     assert [m.key for m in f.also] == ["final_distance_matrix_error"]
+    assert f.baseline == "rules"
 
 
 @pytest.mark.parametrize(
@@ -119,6 +120,17 @@ def test_the_page_plots_the_frontier_and_judges_each_controller(tmp_path: Path) 
         assert ("beyond the frontier" in row) == (not beaten), row
     zero = next(line for line in page.splitlines() if line.startswith("| zero | judged"))
     assert "within" in zero  # it does not move: every control goes at least as far
+    # Paired against the rules, seed by seed: zero's progress is the rules' minus all of it.
+    from training.leaderboard.frontier import paired_difference, seed_values
+
+    diff, p = paired_difference(plan, "zero", "rules", f, episodes)
+    rules = seed_values(plan, "rules", "open", X, episodes)
+    zeros = seed_values(plan, "zero", "open", X, episodes)
+    assert zeros is not None and rules is not None and (zeros == 0).all()
+    assert diff.mean == pytest.approx(-rules.mean()) and 0 < p <= 1
+    assert "(the baseline)" in next(
+        ln for ln in page.splitlines() if ln.startswith("| rules | control")
+    )
 
 
 def test_the_committed_frontier_plan_loads_with_20_seeds_fixed_before_the_runs() -> None:

@@ -17,9 +17,11 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from swarm_env.registry import EpisodeMetric
 from swarm_env.tables import format_interval
-from training.evaluation.harness import MetricSummary
+from training.evaluation.harness import MetricSummary, bootstrap_ci
 from training.leaderboard.plan import Controller, Frontier, Plan
 
 
@@ -70,14 +72,64 @@ def frontier_scores(
     }
 
 
+def seed_values(
+    plan: Plan, name: str, scenario: str, metric: EpisodeMetric, episodes: Mapping[str, Any]
+) -> np.ndarray | None:
+    """Per evaluation seed (the plan's, in order), the controller's value of ``metric``: a
+    method's is the mean over its training seeds. None until every episode is on file."""
+    from training.leaderboard.episodes import episode_key
+
+    c = _controller(plan, name)
+    rows = []
+    for spec in c.specs:
+        keys = [episode_key(spec, scenario, plan.env, s, plan.record_every) for s in plan.seeds]
+        if any(k not in episodes for k in keys):
+            return None
+        rows.append([episodes[k]["metrics"][metric.key] for k in keys])
+    values = np.array([[np.nan if v is None else float(v) for v in r] for r in rows])
+    finite = np.isfinite(values)
+    counts = finite.sum(axis=0)
+    sums = np.where(finite, values, 0.0).sum(axis=0)
+    return np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)  # NaN: no value
+
+
+def paired_difference(
+    plan: Plan, name: str, baseline: str, frontier: Frontier, episodes: Mapping[str, Any]
+) -> tuple[MetricSummary, float] | None:
+    """``name`` minus ``baseline`` on the frontier's ``x``, seed by seed (both ran the same
+    evaluation seeds): the mean difference with its percentile-bootstrap interval, and the
+    two-sided Wilcoxon signed-rank p-value (``scipy.stats.wilcoxon``; 1.0 when every
+    difference is 0), over the seeds where both have a value. None until both are on
+    file."""
+    from scipy.stats import wilcoxon
+
+    ours = seed_values(plan, name, frontier.scenario, frontier.x, episodes)
+    theirs = seed_values(plan, baseline, frontier.scenario, frontier.x, episodes)
+    if ours is None or theirs is None:
+        return None
+    diff = ours - theirs
+    diff = diff[np.isfinite(diff)]  # a seed where either has no value is left out
+    if diff.size == 0:
+        return bootstrap_ci(diff, seed=0), float("nan")
+    p = 1.0 if not np.any(diff) else float(wilcoxon(diff).pvalue)
+    return bootstrap_ci(diff, seed=0), p
+
+
 def frontier_table(plan: Plan, frontier: Frontier, episodes: Mapping[str, Any]) -> list[str]:
-    """The markdown lines of the frontier's table: each controller's point, and the verdict
+    """The markdown lines of the frontier's table: each controller's point, its paired
+    difference from the baseline on ``x`` (when the frontier names one), and the verdict
     on each judged one."""
     scores = frontier_scores(plan, frontier, episodes)
     controls = {n: s for n in frontier.controls if (s := scores[n]) is not None}
     metrics = [frontier.x, frontier.y, *frontier.also]
-    header = ["controller", "role", *(m.label + _arrow(m) for m in metrics), "verdict"]
-    lines = ["| " + " | ".join(header) + " |", "|---|---" + "|---:" * len(metrics) + "|---|"]
+    header = ["controller", "role", *(m.label + _arrow(m) for m in metrics)]
+    if frontier.baseline:
+        header.append(f"{frontier.x.label} − {frontier.baseline}'s, paired (Wilcoxon p)")
+    header.append("verdict")
+    lines = [
+        "| " + " | ".join(header) + " |",
+        "|---|---" + "|---:" * (len(header) - 3) + "|---|",
+    ]
     for name in (*frontier.controls, *frontier.judged):
         s = scores[name]
         c = _controller(plan, name)
@@ -88,8 +140,21 @@ def frontier_table(plan: Plan, frontier: Frontier, episodes: Mapping[str, Any]) 
         else:
             cells = [_cell(s[m.key]) for m in metrics]
             verdict = "" if role == "control" else _verdict(s, controls, frontier)
+        if frontier.baseline:
+            cells.append(_paired_text(plan, name, frontier, episodes))
         lines.append("| " + " | ".join([c.label, role, *cells, verdict]) + " |")
     return lines
+
+
+def _paired_text(plan: Plan, name: str, frontier: Frontier, episodes: Mapping[str, Any]) -> str:
+    assert frontier.baseline is not None
+    if name == frontier.baseline:
+        return "(the baseline)"
+    paired = paired_difference(plan, name, frontier.baseline, frontier, episodes)
+    if paired is None:
+        return "not run yet"
+    diff, p = paired
+    return f"{_cell(diff)} (p = {p:.2g})"
 
 
 def _verdict(

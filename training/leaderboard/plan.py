@@ -107,6 +107,7 @@ class Frontier:
     judged: tuple[str, ...]
     also: tuple[EpisodeMetric, ...]
     label: str
+    baseline: str | None = None
 
 
 @dataclass(frozen=True)
@@ -257,6 +258,7 @@ def _frontier_keys(names: Sequence[str], scenarios: Sequence[str]) -> dict[str, 
         "judged": (controllers, None),  # every controller that is not a control
         "also": (_metrics, ["final_distance_matrix_error"]),
         "label": (_line, None),
+        "baseline": (functools.partial(as_choice, choices=names), None),
     }
 
 
@@ -271,7 +273,18 @@ def _frontiers(
         if both:
             raise ValueError(f"{source}: frontier {i + 1}: {both} both a control and judged")
         label = f["label"] or f"the frontier on {f['scenario']}"
-        out.append(Frontier(f["scenario"], f["x"], f["y"], f["controls"], judged, f["also"], label))
+        out.append(
+            Frontier(
+                f["scenario"],
+                f["x"],
+                f["y"],
+                f["controls"],
+                judged,
+                f["also"],
+                label,
+                f["baseline"],
+            )
+        )
     return tuple(out)
 
 
