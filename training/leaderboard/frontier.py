@@ -22,6 +22,7 @@ import numpy as np
 from swarm_env.registry import EpisodeMetric
 from swarm_env.tables import format_interval
 from training.evaluation.harness import MetricSummary, bootstrap_ci
+from training.leaderboard.episodes import episode_key
 from training.leaderboard.plan import Controller, Frontier, Plan
 
 
@@ -55,7 +56,7 @@ def frontier_scores(
 ) -> dict[str, dict[str, MetricSummary] | None]:
     """Every control's and judged controller's scores on the frontier's scenario (``None``
     for a controller whose episodes are not all on file yet)."""
-    from training.leaderboard.page import score
+    from training.leaderboard.page import score  # page imports this module: here, not above
 
     metrics = [frontier.x, frontier.y, *frontier.also]
     return {
@@ -77,8 +78,6 @@ def seed_values(
 ) -> np.ndarray | None:
     """Per evaluation seed (the plan's, in order), the controller's value of ``metric``: a
     method's is the mean over its training seeds. None until every episode is on file."""
-    from training.leaderboard.episodes import episode_key
-
     c = _controller(plan, name)
     rows = []
     for spec in c.specs:
