@@ -93,6 +93,7 @@ from training.evaluation.report import (
 from training.evaluation.specs import (
     BUILTIN_POLICIES,
     MODEL_PREFIX,
+    PUSH_PREFIX,
     RULES_PREFIX,
     PolicyError,
     checked_factory,
@@ -137,6 +138,8 @@ def build_parser() -> argparse.ArgumentParser:
             "policies: "
             + "; ".join(f"{k}: {v.description}" for k, v in BUILTIN_POLICIES.items())
             + f"; {RULES_PREFIX}READING: the rules under a named reading of baselines.READINGS"
+            + f"; {RULES_PREFIX}KEY=VALUE,...: the rules with ControllerChoices set"
+            + f"; {PUSH_PREFIX}C: the rules plus a push of C x max_step along G (baselines.push)"
             + "; "
             + " / ".join(f"{k}:KEY=VALUE,..." for k, v in BUILTIN_POLICIES.items() if v.tunable)
             + ": a comparator with parameters set (docs/comparators.md)"
