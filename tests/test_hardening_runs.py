@@ -253,17 +253,42 @@ def test_a_residual_checkpoint_acts_as_the_rules_plus_its_correction(residual_ru
         assert policy.scale == 0.5
 
 
+def strip_embedded_config(path: Path) -> None:
+    """Rewrite the zip at ``path`` without the config it carries: a checkpoint as every one
+    saved before the trainer embedded its run's config."""
+    import json
+    import zipfile
+
+    from training.runs.folder import EMBEDDED_KEY
+
+    with zipfile.ZipFile(path) as z:
+        members = {name: z.read(name) for name in z.namelist()}
+    data = json.loads(members["data"])
+    del data[EMBEDDED_KEY]
+    members["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(path, "w") as z:
+        for name, blob in members.items():
+            z.writestr(name, blob)
+
+
 @pytest.mark.parametrize(
     "where", ["orphan/checkpoints/model_256_steps.zip", "elsewhere/model_256_steps.zip"]
 )
 def test_a_checkpoint_without_its_run_config_is_refused(
     residual_run: Path, tmp_path: Path, where: str
 ) -> None:
+    """Out of its run folder, a checkpoint that carries no config (as before the trainer
+    embedded it) is refused; one that carries it acts as it was trained."""
+    from swarm_env import flocking_v0
     from training.evaluation.specs import policy_from_spec
+    from training.sb3.residual import ResidualPolicy
 
     ckpt = tmp_path / where
     ckpt.parent.mkdir(parents=True)
     shutil.copy(residual_run / "checkpoints" / "model_256_steps.zip", ckpt)
+    policy = policy_from_spec(f"model:{ckpt}")(flocking_v0.parallel_env(n_robots=4))
+    assert isinstance(policy, ResidualPolicy)  # the config it carries
+    strip_embedded_config(ckpt)
     with pytest.raises(ValueError, match="a checkpoint of swarm-env train, but its run folder"):
         policy_from_spec(f"model:{ckpt}")
 

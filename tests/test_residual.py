@@ -208,3 +208,24 @@ def test_a_plain_run_still_saves_mlp_policy(tmp_path: Path) -> None:
     assert main([*argv, "--set=checkpoint_every=0"]) == 0
     model = PPO.load(str(out / "plain" / "model.zip"), device="cpu")
     assert type(model.policy) is ActorCriticPolicy
+
+
+def test_a_model_zip_alone_carries_its_config_and_acts_as_trained(
+    residual_run: Path, tmp_path: Path
+) -> None:
+    """The zip holds the run's config (model.swarm_env_config), so a model.zip copied
+    without its config.toml still acts as the rules plus its correction, as does a
+    checkpoint moved out of its run folder."""
+    import shutil
+
+    from training.runs.folder import embedded_config
+
+    alone = tmp_path / "alone.zip"
+    shutil.copy(residual_run / "model.zip", alone)
+    assert embedded_config(alone)["residual"]["base"] == "rules"
+    env = flocking_v0.parallel_env(scenario="fig7", n_robots=4)
+    policy = policy_from_spec(str(alone))(env)
+    assert isinstance(policy, ResidualPolicy) and policy.scale == 0.5
+    assert embedded_config(tmp_path / "missing.zip") is None
+    (tmp_path / "not_a_zip.zip").write_bytes(b"x")
+    assert embedded_config(tmp_path / "not_a_zip.zip") is None

@@ -41,6 +41,7 @@ from training.runs.folder import (
     CHECKPOINTS,
     MODEL_FILE,
     STATUS_FILE,
+    embedded_config,
     read_status,
     resume_command,
     run_dir_of,
@@ -167,13 +168,17 @@ def run_config_files(model_path: Path) -> list[Path]:
 
 def read_run_config(model_path: Path) -> dict[str, Any]:
     """The training config of a model (``run_config_files``: beside it, or its run folder's
-    for a checkpoint), or {} for a model with none.
+    for a checkpoint; else the one its zip carries, ``embedded_config``), or {} for a model
+    with none.
 
     Raises ``ValueError`` naming the file if it cannot be read or parsed, and for a
     checkpoint of ``swarm-env train`` (``is_run_checkpoint``) that has no config: it may be
     a residual on the rules, which would act as the bare correction without it."""
     files = run_config_files(model_path)
     if not files:
+        embedded = embedded_config(model_path)
+        if embedded is not None:
+            return embedded
         if is_run_checkpoint(model_path):
             raise ValueError(
                 f"{str(model_path)!r} is a checkpoint of swarm-env train, but its run folder "

@@ -24,6 +24,7 @@ import json
 import os
 import shlex
 import shutil
+import zipfile
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -71,6 +72,24 @@ def first_line(e: BaseException) -> str:
     """``"Type: first line of its message"``: an exception as one line of a message."""
     text = str(e).strip().splitlines()
     return f"{type(e).__name__}: {text[0]}" if text else type(e).__name__
+
+
+EMBEDDED_KEY = "swarm_env_config"
+"""The model attribute, saved in the zip's ``data``, that holds the run's training config."""
+
+
+def embedded_config(model_path: Path) -> dict[str, Any] | None:
+    """The training config a model zip of ``swarm-env train`` carries (the trainer sets
+    ``model.swarm_env_config``, which SB3 saves with the model), read from the zip's
+    ``data`` without loading the model; None for a zip without one (every model trained
+    before it was added) or a file that is not such a zip."""
+    try:
+        with zipfile.ZipFile(model_path) as z:
+            data = json.loads(z.read("data"))
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        return None
+    config = data.get(EMBEDDED_KEY) if isinstance(data, dict) else None
+    return config if isinstance(config, dict) else None
 
 
 def config_digest(cfg: TrainConfig) -> str:

@@ -28,6 +28,7 @@ from baselines.lee_chong import LeeChongPolicy
 from swarm_env.clitools import release
 from training.runs.config import TrainConfig
 from training.runs.folder import (
+    EMBEDDED_KEY,
     MODEL_FILE,
     RunRecord,
     atomic_write,
@@ -228,6 +229,9 @@ def _train(
             if resume is None and init is not None:
                 init_weights(model, init, venv)
             install_shared_exploration(model, cfg.params.n_robots, cfg.ppo.exploration_share)
+            # Saved in every zip of the run (SB3 saves the model's attributes): a model file
+            # on its own still says how it acts (training.evaluation.specs.read_run_config).
+            setattr(model, EMBEDDED_KEY, cfg.to_dict())
         except BaseException:
             venv.close()
             raise
