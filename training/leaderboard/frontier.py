@@ -123,7 +123,7 @@ def frontier_table(plan: Plan, frontier: Frontier, episodes: Mapping[str, Any]) 
     metrics = [frontier.x, frontier.y, *frontier.also]
     header = ["controller", "role", *(m.label + _arrow(m) for m in metrics)]
     if frontier.baseline:
-        header.append(f"{frontier.x.label} − {frontier.baseline}'s, paired (Wilcoxon p)")
+        header.append(f"{frontier.x.label} minus `{frontier.baseline}`'s, paired (Wilcoxon p)")
     header.append("verdict")
     lines = [
         "| " + " | ".join(header) + " |",
