@@ -117,7 +117,7 @@ def test_the_page_plots_the_frontier_and_judges_each_controller(tmp_path: Path) 
         assert s is not None and not math.isnan(s[X.key].mean)
         beaten = dominated_by(s, controls, X, Y)
         row = next(line for line in page.splitlines() if line.startswith(f"| {name} | judged"))
-        assert ("beyond the frontier" in row) == (not beaten), row
+        assert ("within:" in row) == bool(beaten), row  # the lattice gate: tested below
     zero = next(line for line in page.splitlines() if line.startswith("| zero | judged"))
     assert "within" in zero  # it does not move: every control goes at least as far
     # Paired against the rules, seed by seed: zero's progress is the rules' minus all of it.
@@ -142,3 +142,20 @@ def test_the_committed_frontier_plan_loads_with_20_seeds_fixed_before_the_runs()
         specs = [c.specs[0] for c in plan.controllers if c.name in f.controls]
         assert "rules" in specs and any(s.startswith("rules+push:") for s in specs)
         assert any(s.startswith("rules:drift=") for s in specs)
+
+
+def test_beyond_the_frontier_needs_the_lattice_and_says_where_it_was_not_measured() -> None:
+    from training.leaderboard.frontier import _verdict
+    from training.leaderboard.plan import Frontier
+
+    f = Frontier("fig7", X, Y, ("rules", "fast"), ("m",), (DM,), "f", baseline="rules")
+    controls = {"rules": point(60, 1.0), "fast": point(70, 0.5)}  # DM error 1.0 and 0.5 here
+    controls["rules"][DM.key] = MetricSummary(0.01, 0.0, 0.02, 3)
+    lattice = {**point(65, 0.9), DM.key: MetricSummary(0.02, 0.01, 0.03, 3)}
+    assert _verdict(lattice, controls, f) == "**beyond the frontier**"
+    # The bar is max(2 x the baseline's 0.01, 0.05) = 0.05.
+    blob = {**point(65, 0.9), DM.key: MetricSummary(0.8, 0.7, 0.9, 3)}
+    assert _verdict(blob, controls, f).startswith("beyond in this plane, but no lattice")
+    runaway = {**point(90, 0.0), DM.key: MetricSummary(0.02, 0.01, 0.03, 3)}
+    assert "past every control" in _verdict(runaway, controls, f)
+    assert _verdict(point(55, 0.9), controls, f).startswith("within: `rules`")

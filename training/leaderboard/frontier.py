@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env.registry import EpisodeMetric
-from swarm_env.tables import format_interval
+from swarm_env.tables import format_interval, format_number
 from training.evaluation.harness import MetricSummary, bootstrap_ci
 from training.leaderboard.episodes import episode_key
 from training.leaderboard.plan import Controller, Frontier, Plan
@@ -156,6 +156,12 @@ def _paired_text(plan: Plan, name: str, frontier: Frontier, episodes: Mapping[st
     return f"{_cell(diff)} (p = {p:.2g})"
 
 
+LATTICE_KEY = "final_distance_matrix_error"
+LATTICE_FACTOR, LATTICE_FLOOR = 2.0, 0.05
+"""The lattice bar of issue 25's goal: a final DM error at most max(2 x the baseline's,
+0.05). A point beyond the frontier without a lattice is said to be so, not counted."""
+
+
 def _verdict(
     point: Mapping[str, MetricSummary],
     controls: Mapping[str, Mapping[str, MetricSummary]],
@@ -164,9 +170,24 @@ def _verdict(
     if len(controls) < len(frontier.controls):
         return "not judged yet (controls not all run)"
     beaten = dominated_by(point, controls, frontier.x, frontier.y)
-    if not beaten:
-        return "**beyond the frontier**"
-    return "within: " + ", ".join(f"`{n}`" for n in beaten) + " at least as good on both"
+    if beaten:
+        return "within: " + ", ".join(f"`{n}`" for n in beaten) + " at least as good on both"
+    notes = []
+    x = frontier.x
+    if all(
+        _oriented(point[x.key].mean, x) > _oriented(c[x.key].mean, x) for c in controls.values()
+    ):
+        notes.append(f"past every control on {x.label}, where the frontier is not measured")
+    base = controls.get(frontier.baseline or "")
+    if base is not None and LATTICE_KEY in point and LATTICE_KEY in base:
+        bar = max(LATTICE_FACTOR * base[LATTICE_KEY].mean, LATTICE_FLOOR)
+        if not point[LATTICE_KEY].mean <= bar:
+            dm = format_number(point[LATTICE_KEY].mean)
+            return (
+                f"beyond in this plane, but no lattice: DM error {dm} > {format_number(bar)}"
+                + "".join(f"; {n}" for n in notes)
+            )
+    return "**beyond the frontier**" + "".join(f" ({n})" for n in notes)
 
 
 def _cell(v: MetricSummary) -> str:
