@@ -199,8 +199,9 @@ def _arrow(m: EpisodeMetric) -> str:
 
 
 def plot_frontier(plan: Plan, frontier: Frontier, episodes: Mapping[str, Any], path: Path) -> Path:
-    """The plane of ``x`` and ``y``: the controls as points joined in order of ``x``, with
-    their intervals, and every judged controller as a marker with its intervals."""
+    """The plane of ``x`` and ``y``: the controls as points with their intervals, the
+    frontier as the staircase through the ones no control dominates, and every judged
+    controller as a marker with its intervals."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -208,16 +209,30 @@ def plot_frontier(plan: Plan, frontier: Frontier, episodes: Mapping[str, Any], p
 
     scores = frontier_scores(plan, frontier, episodes)
     x, y = frontier.x, frontier.y
-    fig, ax = plt.subplots(figsize=(7.5, 5.2))
+    fig, ax = plt.subplots(figsize=(7.5, 6.0))
     controls = [(n, s) for n in frontier.controls if (s := scores[n]) is not None]
-    controls.sort(key=lambda ns: ns[1][x.key].mean)
-    if controls:
-        ax.plot(
-            [s[x.key].mean for _, s in controls],
-            [s[y.key].mean for _, s in controls],
-            "-",
+    # The frontier: the boundary of what the controls reach, a staircase through the controls
+    # no other control is at least as good as on both (their region lies below and left).
+    efficient = [
+        (n, s)
+        for n, s in controls
+        if dominated_by(s, {m: t for m, t in controls if m != n}, x, y) == []
+    ]
+    efficient.sort(key=lambda ns: _oriented(ns[1][x.key].mean, x))
+    if efficient:
+        xs = [s[x.key].mean for _, s in efficient]
+        ys = [s[y.key].mean for _, s in efficient]
+        shown = [t for t in scores.values() if t is not None]
+        # Closed at both ends: level to the left of the first, down after the last.
+        xs = [min(t[x.key].mean for t in shown), *xs, xs[-1]]
+        ys = [ys[0], *ys, min(t[y.key].mean for t in shown)]
+        ax.step(
+            xs,
+            ys,
+            where="pre",
             color="0.6",
             zorder=1,
+            label="the frontier of the controls",
         )
     for name, s in controls:
         _point(ax, s, x, y, color="0.35", marker="o", label=None)
@@ -243,8 +258,7 @@ def plot_frontier(plan: Plan, frontier: Frontier, episodes: Mapping[str, Any], p
         fontsize=9,
     )
     ax.grid(alpha=0.3)
-    if frontier.judged:
-        ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
