@@ -159,3 +159,25 @@ def test_beyond_the_frontier_needs_the_lattice_and_says_where_it_was_not_measure
     runaway = {**point(90, 0.0), DM.key: MetricSummary(0.02, 0.01, 0.03, 3)}
     assert "past every control" in _verdict(runaway, controls, f)
     assert _verdict(point(55, 0.9), controls, f).startswith("within: `rules`")
+
+
+def test_the_committed_frontier_page_is_complete_and_is_what_its_episodes_give(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """docs/frontier/episodes.jsonl holds every episode of configs/frontier.toml, each ran the
+    model files committed now, and docs/frontier.md's frontier tables are what they give."""
+    from training.evaluation.specs import spec_fingerprint
+    from training.leaderboard import stale_episodes
+    from training.leaderboard.frontier import frontier_table
+
+    root = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(root)  # the plan's model paths are relative to the repository
+    plan = load_plan(root / "configs" / "frontier.toml")
+    episodes = read_episodes(root / plan.out / "episodes.jsonl")
+    specs = {s for c in plan.controllers for s in c.specs}
+    assert not stale_episodes(episodes, {s: spec_fingerprint(s) for s in specs})
+    page = (root / plan.page).read_text()
+    assert "Incomplete" not in page
+    for f in plan.frontiers:
+        table = "\n".join(frontier_table(plan, f, episodes))
+        assert "not run yet" not in table and table in page
