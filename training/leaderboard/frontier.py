@@ -19,10 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.registry import EpisodeMetric
+from swarm_env.registry import EpisodeMetric, finite_mean
 from swarm_env.tables import format_interval, format_number
 from training.evaluation.harness import MetricSummary, bootstrap_ci
-from training.leaderboard.episodes import episode_key
 from training.leaderboard.plan import Controller, Frontier, Plan
 
 
@@ -78,18 +77,13 @@ def seed_values(
 ) -> np.ndarray | None:
     """Per evaluation seed (the plan's, in order), the controller's value of ``metric``: a
     method's is the mean over its training seeds. None until every episode is on file."""
-    c = _controller(plan, name)
-    rows = []
-    for spec in c.specs:
-        keys = [episode_key(spec, scenario, plan.env, s, plan.record_every) for s in plan.seeds]
-        if any(k not in episodes for k in keys):
-            return None
-        rows.append([episodes[k]["metrics"][metric.key] for k in keys])
-    values = np.array([[np.nan if v is None else float(v) for v in r] for r in rows])
-    finite = np.isfinite(values)
-    counts = finite.sum(axis=0)
-    sums = np.where(finite, values, 0.0).sum(axis=0)
-    return np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)  # NaN: no value
+    from training.leaderboard.page import cell_rows, row_values  # page imports this module
+
+    rows = cell_rows(plan, _controller(plan, name), scenario, plan.env, plan.seeds, episodes)
+    if rows is None:
+        return None
+    per_spec = [row_values(r, metric.key) for r in rows.values()]
+    return np.array([finite_mean(seed) for seed in zip(*per_spec)])  # NaN: no value
 
 
 def paired_difference(

@@ -30,6 +30,30 @@ from training.leaderboard.plan import (
 
 
 # ---- the scores ----------------------------------------------------------------------------
+def cell_rows(
+    plan: Plan,
+    controller: Controller,
+    scenario: str,
+    env: Mapping[str, Any],
+    seeds: Sequence[int],
+    episodes: Mapping[str, Mapping[str, Any]],
+) -> dict[str, list[Mapping[str, Any]]] | None:
+    """Per spec of the controller, its rows on one cell in seed order; ``None`` until every
+    episode of the cell is on file."""
+    rows: dict[str, list[Mapping[str, Any]]] = {}
+    for spec in controller.specs:
+        keys = [episode_key(spec, scenario, env, s, plan.record_every) for s in seeds]
+        if any(k not in episodes for k in keys):
+            return None
+        rows[spec] = [episodes[k] for k in keys]
+    return rows
+
+
+def row_values(rows: Sequence[Mapping[str, Any]], key: str) -> list[float]:
+    """The metric ``key`` of each row, NaN where the row holds null (no value)."""
+    return [math.nan if r["metrics"][key] is None else float(r["metrics"][key]) for r in rows]
+
+
 def score(
     plan: Plan,
     controller: Controller,
@@ -42,17 +66,12 @@ def score(
     """The controller's score on one cell, per metric: mean [bootstrap CI] over the seeds of
     one policy, or the IQM [stratified bootstrap CI] across a method's training seeds of each
     seed's mean; ``None`` until every episode of the cell is on file."""
-    rows: dict[str, list[Mapping[str, Any]]] = {}
-    for spec in controller.specs:
-        keys = [episode_key(spec, scenario, env, s, plan.record_every) for s in seeds]
-        if any(k not in episodes for k in keys):
-            return None
-        rows[spec] = [episodes[k] for k in keys]
+    rows = cell_rows(plan, controller, scenario, env, seeds, episodes)
+    if rows is None:
+        return None
 
     def values(spec: str, key: str) -> list[float]:
-        return [
-            math.nan if r["metrics"][key] is None else float(r["metrics"][key]) for r in rows[spec]
-        ]
+        return row_values(rows[spec], key)
 
     if not controller.is_method:
         return {m.key: bootstrap_ci(values(controller.specs[0], m.key), seed=0) for m in metrics}
