@@ -116,8 +116,5 @@ def unregister_policy(name: str) -> PolicyEntry:
 @contextmanager
 def registered_policy(entry: PolicyEntry) -> Iterator[PolicyEntry]:
     """``register_policy(entry)`` for the length of a ``with`` block (tests)."""
-    register_policy(entry)
-    try:
+    with POLICIES.registered(entry):
         yield entry
-    finally:
-        unregister_policy(entry.name)

@@ -40,7 +40,7 @@ from baselines.fanout import TaskError, check_mode, fan_out
 from swarm_env.checks import as_float, as_int
 from swarm_env.episode import EpisodeRecord, Policy, PolicyFactory, run_episode, to_jsonable
 from swarm_env.params import FlockingParams
-from swarm_env.registry import EPISODE_METRICS, EpisodeMetric, episode_metrics
+from swarm_env.registry import EPISODE_METRICS, EpisodeMetric
 from swarm_env.scenarios import scenario_name
 from training.evaluation.specs import (
     PolicyError,
@@ -670,7 +670,7 @@ def run_episodes(
     for task, rec in zip(tasks, recs, strict=True):
         results.records.setdefault((task.name, task.scenario), []).append(rec)
         row: dict[str, Any] = {"policy": task.name, "scenario": task.scenario, "seed": task.seed}
-        row.update(episode_metrics(rec))
+        row.update({m.key: m(rec) for m in results.metrics})  # those its tables report
         results.episodes.append(row)
 
 

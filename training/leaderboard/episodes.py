@@ -19,10 +19,10 @@ from swarm_env.checks import (
     is_int,
     is_real,
 )
+from swarm_env.registry import episode_metrics
 from training.evaluation.harness import (
     EpisodeTask,
     SpecFactory,
-    episode_metrics,
     run_episode_task,
 )
 from training.evaluation.report import source_commit
