@@ -13,8 +13,7 @@ from scipy.sparse import coo_matrix
 from swarm_env import flocking_v0
 from swarm_env import metrics as m
 from swarm_env.episode import run_episode
-from swarm_env.registry import EPISODE_METRICS
-from training.evaluation import harness
+from swarm_env.registry import EPISODE_METRICS, episode_metrics
 from training.evaluation.specs import builtin_policy
 
 SQ3 = math.sqrt(3.0)
@@ -255,7 +254,7 @@ def test_episode_record_and_harness_carry_the_standard_metrics():
     assert s["final_cohesion_radius"] == m.cohesion_radius(q)
     assert s["final_order_parameter"] == rec.order_parameter[-1]
     assert s["final_velocity_mismatch"] == rec.velocity_mismatch[-1]
-    scores = harness.episode_metrics(rec)
+    scores = episode_metrics(rec)
     assert tuple(scores) == tuple(EPISODE_METRICS)
     assert scores["final_cohesion_radius"] == s["final_cohesion_radius"]
     assert scores["time_mean_deviation_energy"] == pytest.approx(np.mean(rec.deviation_energy[1:]))
